@@ -1,0 +1,264 @@
+"""Scenario model: everything a run depends on, validated by pydantic.
+
+A scenario file (TOML or JSON) is parsed into :class:`Scenario`. Defaults are the
+dissertation's (SPEC sections 2-9); every section of the file is optional.
+Validation errors name the field and the file (see :func:`world.scenarios.load_scenario`).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+__all__ = [
+    "GridSpec",
+    "Hotspot",
+    "SonarSpec",
+    "VesselSpec",
+    "PhysicsSpec",
+    "SensingSpec",
+    "OrgSpec",
+    "SpeculationSpec",
+    "RunSpec",
+    "Scenario",
+    "DIRECTIONAL_GAIN_DB",
+]
+
+#: Directional gain of the hydrophone array (dB) at 0, 10, ..., 90 degrees between the
+#: heading and the bearing to the target (Initdata.m, SensorDirectionalGain).
+DIRECTIONAL_GAIN_DB = [-9.3, -5.2, -2.8, -1.3, -0.2, 0.5, 0.9, 1.2, 1.5, 1.7]
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=False, validate_assignment=True)
+
+
+class Hotspot(_Model):
+    """A Gaussian bump of prior probability centred at (x, y)."""
+
+    x_m: float
+    y_m: float
+    radius_m: float = Field(gt=0)
+    p: float = Field(ge=0, le=0.999)
+
+
+class GridSpec(_Model):
+    """The searched volume and its virtual targets (SPEC section 2)."""
+
+    size_m: tuple[float, float, float] = (16000.0, 16000.0, 195.0)
+    cell_m: tuple[float, float] = (1000.0, 1000.0)
+    #: target depth levels; the code's 4 by default, the text's 13 (every 15 m) works too
+    depths_m: list[float] = [30.0, 70.0, 110.0, 150.0]
+    prior: float = Field(0.7, gt=0, lt=1)
+    hotspots: list[Hotspot] = []
+    #: cells [ix, iy, iz] whose return-signal property RxSS is set (Pd = 0)
+    false_targets: list[tuple[int, int, int]] = []
+
+    @field_validator("size_m")
+    @classmethod
+    def _positive_size(cls, v):
+        if min(v) <= 0:
+            raise ValueError("every side of the volume must be positive")
+        return v
+
+    @field_validator("cell_m")
+    @classmethod
+    def _positive_cell(cls, v):
+        if min(v) <= 0:
+            raise ValueError("cell sizes must be positive")
+        return v
+
+    @field_validator("depths_m")
+    @classmethod
+    def _depths(cls, v):
+        if not v:
+            raise ValueError("at least one depth level is needed")
+        if any(d < 0 for d in v) or sorted(v) != list(v) or len(set(v)) != len(v):
+            raise ValueError("depth levels must be non-negative and strictly increasing")
+        return v
+
+    @model_validator(mode="after")
+    def _fits(self):
+        nx, ny = self.shape[:2]
+        if nx < 1 or ny < 1:
+            raise ValueError("the cell size is larger than the area")
+        if self.depths_m[-1] > self.size_m[2]:
+            raise ValueError(f"depth level {self.depths_m[-1]} m is below the volume's {self.size_m[2]} m")
+        for ft in self.false_targets:
+            if not (0 <= ft[0] < nx and 0 <= ft[1] < ny and 0 <= ft[2] < len(self.depths_m)):
+                raise ValueError(f"false target {list(ft)} is outside the grid {nx}x{ny}x{len(self.depths_m)}")
+        return self
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        return (
+            int(round(self.size_m[0] / self.cell_m[0])),
+            int(round(self.size_m[1] / self.cell_m[1])),
+            len(self.depths_m),
+        )
+
+
+class SonarSpec(_Model):
+    """Sonar performance model and detection (SPEC section 2).
+
+    ``analytic`` constants are plausible values for a towed active sonar at a few kHz;
+    their sources are given in :mod:`world.sonar_analytic`.
+    """
+
+    model: Literal["analytic", "pe", "table"] = "analytic"
+    #: CASS-layout table file, for ``model = "table"``
+    table_path: str | None = None
+    frequency_hz: float = Field(3500.0, gt=0)
+    source_level_db: float = 220.0
+    noise_spectrum_level_db: float = 60.0
+    bandwidth_hz: float = Field(100.0, gt=0)
+    directivity_index_db: float = 20.0
+    detection_threshold_db: float = 12.0
+    #: reverberation: scattering strength of the bottom (dB), used by the ``pe`` model
+    bottom_scattering_db: float = -30.0
+    pulse_length_s: float = Field(0.1, gt=0)
+    #: sonar depths tabulated (m) and the SE table's platform grid spacing (m)
+    sonar_depths_m: list[float] = [10.0, 30.0, 50.0, 70.0, 90.0, 110.0, 130.0, 150.0]
+    platform_spacing_m: float = Field(4000.0, gt=0)
+    range_step_m: float = Field(500.0, gt=0)
+    n_ranges: int = Field(30, ge=2)
+    depth_step_m: float = Field(15.0, gt=0)
+    n_depths: int = Field(13, ge=1)
+    #: environment of the analytic and pe models
+    mixed_layer_m: float = Field(60.0, gt=0)
+    mixed_layer_variation_m: float = Field(20.0, ge=0)
+    water_depth_m: float = Field(230.0, gt=0)
+    water_depth_variation_m: float = Field(30.0, ge=0)
+    #: target strength distribution: Gaussian (mean, sigma) in dB
+    ts_mean_db: float = 0.0
+    ts_sigma_db: float = Field(6.0, gt=0)
+    pd_cap: float = Field(0.99, gt=0, le=1)
+    pfa: float = Field(1e-5, gt=0, lt=1)
+    directional_gain_db: list[float] = DIRECTIONAL_GAIN_DB
+
+    @field_validator("directional_gain_db")
+    @classmethod
+    def _gain(cls, v):
+        if len(v) != 10:
+            raise ValueError("the directional gain needs 10 values, for 0, 10, ..., 90 degrees")
+        return v
+
+    @model_validator(mode="after")
+    def _table(self):
+        if self.model == "table" and not self.table_path:
+            raise ValueError("model 'table' needs table_path")
+        return self
+
+
+class VesselSpec(_Model):
+    id: str = Field(pattern=r"^[A-Za-z0-9_-]{1,32}$")
+    start_m: tuple[float, float, float] | None = None
+    heading_deg: float | None = None
+    sonar_depth_m: float | None = None
+
+
+class PhysicsSpec(_Model):
+    """The environment filter (Decision.m, envFilter)."""
+
+    speed_mps: float = Field(4.44, gt=0)  # 10 knots
+    dt_s: float = Field(90.0, gt=0)
+    #: weight of the previous velocity in v = (1 - w) v_req + w v_prev
+    inertia: float = Field(0.6, ge=0, lt=1)
+
+    @property
+    def step_m(self) -> float:
+        return self.speed_mps * self.dt_s
+
+
+class SensingSpec(_Model):
+    t_physical_m: float = Field(3000.0, gt=0)
+    t_virtual_m: float = Field(16000.0, gt=0)
+
+    @model_validator(mode="after")
+    def _order(self):
+        if self.t_virtual_m < self.t_physical_m:
+            raise ValueError("t_virtual_m must be at least t_physical_m")
+        return self
+
+
+class OrgSpec(_Model):
+    """The ORG's parameters (SPEC sections 4-9)."""
+
+    num_objects: int = Field(10, ge=1, le=15)
+    min_rt_stimuli: int = Field(2, ge=0)
+    max_rt_clusters: int = Field(10, ge=1)
+    max_lt_clusters: int = Field(5, ge=1)
+    expansion_threshold: float = Field(0.9, gt=0, le=1)
+    expansion_decay: float = Field(0.01, ge=0, lt=1)
+    learn_constraints: bool = True
+    self_reflect: bool = True
+    dynamic_lt_goals: bool = True
+    #: a remembered goal attracts while its membership to a long-term rule is at least this
+    lt_min_membership: float = Field(0.1, ge=0, le=1)
+    #: separation instinct toward other vessels sensed as stimuli (multi-vessel runs)
+    separation: bool = False
+    separation_range_m: float = Field(4000.0, gt=0)
+    #: membership / reaction variants: "text" (default) or "listing" (SPEC section 12)
+    variant: Literal["text", "listing"] = "text"
+    #: rules in the rule language of SPEC section 6
+    instincts: list[str] = ["instinct3"]
+    longterm_rules: list[str] = ["IF prob IS large_pos THEN ddist IS large_neg INTENT dprob IS large_neg"]
+    #: static long-term goals: waypoints (x, y, z) attracting through the long-term rules
+    static_goals: list[tuple[float, float, float]] = []
+
+
+class SpeculationSpec(_Model):
+    enabled: bool = True
+    interval: int = Field(5, ge=1)
+    alternates: int = Field(2, ge=1, le=16)
+    #: steps per speculation; None = ceil(cell size / step) (3 at the defaults)
+    steps: int | None = Field(None, ge=1)
+    param_experiments: bool = True
+    new_rules: bool = True
+    #: run alternates in worker processes (the agent service always does)
+    processes: bool = False
+
+
+class RunSpec(_Model):
+    iterations: int = Field(150, ge=1, le=100000)
+    seed: int = Field(0, ge=0)
+    snapshot_interval: int = Field(25, ge=1)
+
+
+class Scenario(_Model):
+    name: str = "custom"
+    description: str = ""
+    grid: GridSpec = GridSpec()
+    sonar: SonarSpec = SonarSpec()
+    physics: PhysicsSpec = PhysicsSpec()
+    sensing: SensingSpec = SensingSpec()
+    org: OrgSpec = OrgSpec()
+    speculation: SpeculationSpec = SpeculationSpec()
+    run: RunSpec = RunSpec()
+    vessels: list[VesselSpec] = [VesselSpec(id="v0")]
+
+    @field_validator("vessels")
+    @classmethod
+    def _unique(cls, v):
+        if not v:
+            raise ValueError("at least one vessel is needed")
+        ids = [x.id for x in v]
+        if len(set(ids)) != len(ids):
+            raise ValueError(f"vessel ids must be unique, got {ids}")
+        return v
+
+    @model_validator(mode="after")
+    def _starts_inside(self):
+        sx, sy, _ = self.grid.size_m
+        for v in self.vessels:
+            if v.start_m is not None and not (0 <= v.start_m[0] <= sx and 0 <= v.start_m[1] <= sy):
+                raise ValueError(f"vessel {v.id} starts at {list(v.start_m)}, outside the {sx} x {sy} m area")
+        return self
+
+    @property
+    def speculation_steps(self) -> int:
+        if self.speculation.steps is not None:
+            return self.speculation.steps
+        return max(1, math.ceil(min(self.grid.cell_m) / self.physics.step_m))

@@ -1,0 +1,111 @@
+"""Signal-excess tables in the seed's CASS layout and the sonar-model interface.
+
+An :class:`SETable` holds SE (dB, for a 0 dB target) on the grid of the seed's CASS
+runs (Appendix B, initdata.m): platform positions (x, y), sonar depths, four receive
+azimuths (0 N, 90 W, 180 S, 270 E: counter-clockwise from north) and, per row, a
+range x target-depth grid. A sonar model is anything with ``table(scenario) -> SETable``;
+:func:`build_sonar` picks the one the scenario names.
+
+Lookups follow SPEC section 12: the table's azimuth is the absolute bearing from the
+platform to the target (the listing used the relative angle); the nearest platform
+position, sonar depth, azimuth and target depth are used and range is interpolated.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from schemas.scenario import Scenario
+
+__all__ = ["SETable", "SonarModel", "build_sonar", "platform_axis"]
+
+
+def platform_axis(size_m: float, spacing_m: float) -> np.ndarray:
+    """Platform positions every ``spacing_m`` centred in their strip (2, 6, 10, 14 km)."""
+    n = max(1, int(round(size_m / spacing_m)))
+    step = size_m / n
+    return (np.arange(n) + 0.5) * step
+
+
+@dataclass
+class SETable:
+    platform_x: np.ndarray  # (npx,)
+    platform_y: np.ndarray  # (npy,)
+    sonar_depths: np.ndarray  # (nsd,)
+    azimuths_deg: np.ndarray  # (naz,) counter-clockwise from north, evenly spaced
+    ranges: np.ndarray  # (nr,) evenly spaced, metres
+    depths: np.ndarray  # (nd,) target depths, metres
+    se: np.ndarray  # (npx, npy, nsd, naz, nr, nd) dB
+    source: str = "analytic"
+
+    def __post_init__(self):
+        expect = (len(self.platform_x), len(self.platform_y), len(self.sonar_depths),
+                  len(self.azimuths_deg), len(self.ranges), len(self.depths))
+        if self.se.shape != expect:
+            raise ValueError(f"SE array has shape {self.se.shape}, axes say {expect}")
+        if not np.all(np.isfinite(self.se)):
+            raise ValueError("SE table holds non-finite values")
+
+    @property
+    def se_min(self) -> float:
+        return float(self.se.min())
+
+    @property
+    def se_max(self) -> float:
+        return float(self.se.max())
+
+    def nearest(self, axis: np.ndarray, value) -> np.ndarray:
+        axis = np.asarray(axis)
+        return np.abs(np.asarray(value, dtype=float)[..., None] - axis).argmin(axis=-1)
+
+    def depth_index(self, target_depth_m) -> np.ndarray:
+        return self.nearest(self.depths, np.abs(target_depth_m))
+
+    def sonar_depth_index(self, sonar_depth_m: float) -> int:
+        return int(self.nearest(self.sonar_depths, sonar_depth_m))
+
+    def azimuth_index(self, bearing_math_deg) -> np.ndarray:
+        """Bearing measured counter-clockwise from east (atan2) to the table's azimuth."""
+        az = np.mod(np.asarray(bearing_math_deg, dtype=float) - 90.0, 360.0)
+        step = 360.0 / len(self.azimuths_deg)
+        return np.mod(np.rint((az - self.azimuths_deg[0]) / step).astype(int), len(self.azimuths_deg))
+
+    def lookup(self, x: float, y: float, sonar_depth_m: float, bearing_math_deg, range_m,
+               depth_idx) -> np.ndarray:
+        """SE for targets at (bearing, horizontal range, depth index) from a platform at (x, y)."""
+        ix = int(self.nearest(self.platform_x, x))
+        iy = int(self.nearest(self.platform_y, y))
+        block = self.se[ix, iy, self.sonar_depth_index(sonar_depth_m)]  # (naz, nr, nd)
+        ia = self.azimuth_index(bearing_math_deg)
+        r0, dr = self.ranges[0], self.ranges[1] - self.ranges[0]
+        fr = np.clip((np.asarray(range_m, dtype=float) - r0) / dr, 0.0, len(self.ranges) - 1.0)
+        i0 = np.minimum(fr.astype(int), len(self.ranges) - 2)
+        w = fr - i0
+        return block[ia, i0, depth_idx] * (1.0 - w) + block[ia, i0 + 1, depth_idx] * w
+
+
+class SonarModel(Protocol):
+    name: str
+
+    def table(self, scenario: Scenario) -> SETable: ...
+
+
+def build_sonar(scenario: Scenario, progress: bool = False) -> SETable:
+    """The SE table of the scenario's sonar model."""
+    model = scenario.sonar.model
+    if model == "analytic":
+        from world.sonar_analytic import AnalyticSonar
+
+        return AnalyticSonar().table(scenario)
+    if model == "table":
+        from world.sonar_table import read_table
+
+        return read_table(scenario.sonar.table_path, scenario)
+    if model == "pe":
+        from world.sonar_pe import PESonar
+
+        return PESonar(progress=progress).table(scenario)
+    raise ValueError(f"unknown sonar model {model!r}")

@@ -1,0 +1,247 @@
+"""The world: grid, P_ND maps, vessels and the clock, behind a Gym-like contract.
+
+    world = World(scenario)
+    states = world.reset(seed)
+    stimuli = world.sense("v0")                  # what vessel v0 senses now
+    states = world.step({"v0": Move(...)})      # filtered states after moves and pings
+    snap = world.snapshot(); world.restore(snap)
+
+One step: every vessel's intended move goes through the environment filter (vessels in
+id order; a vessel without a move coasts), then every vessel pings in id order and the
+cells within T_physical of it get the Bayesian update (Appendix B). Pings therefore start
+with the second iteration, as in the seed. The world keeps the global P_ND map and, for
+sharing mode ``none``, a per-vessel map updated by that vessel's own pings only.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from schemas.scenario import Scenario
+from world.bayes import bayes_no_detection
+from world.detection import PdModel, directional_gain
+from world.grid import Grid
+from world.physics import Move, VesselState, coast, filter_move, snap_sonar_depth
+from world.sonar import SETable, build_sonar
+
+__all__ = ["World", "Stimuli", "WorldSnapshot", "SHARING_MODES", "default_starts"]
+
+SHARING_MODES = ("none", "map", "map+rules")
+
+
+@dataclass
+class Stimuli:
+    """Everything a vessel senses in one iteration, as arrays over the sensed cells."""
+
+    iteration: int
+    vessel: VesselState
+    idx: np.ndarray  # (S,) flat cell index
+    pos: np.ndarray  # (S, 3)
+    dist: np.ndarray  # (S,) horizontal distance, m
+    bearing: np.ndarray  # (S,) math angle from the vessel to the cell, deg
+    dtheta: np.ndarray  # (S,) angle between heading and bearing, [0, 180] deg
+    se: np.ndarray  # (S,) signal excess incl. directional gain, dB
+    prob: np.ndarray  # (S,) P_ND as this vessel may see it
+    last_iter: np.ndarray  # (S,) iteration of the last ping (0: never)
+    rxss: np.ndarray  # (S,) bool, false target (return signal registered)
+    others: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))  # other vessels within T_virtual
+    other_ids: list = field(default_factory=list)
+
+    @property
+    def n(self) -> int:
+        return int(self.idx.shape[0])
+
+
+@dataclass
+class WorldSnapshot:
+    iteration: int
+    p_global: np.ndarray
+    p_view: dict
+    last_ping: dict
+    sensed: np.ndarray
+    vessels: dict  # id -> VesselState
+    active: list
+
+    def copy(self) -> "WorldSnapshot":
+        return WorldSnapshot(self.iteration, self.p_global.copy(), {k: v.copy() for k, v in self.p_view.items()},
+                             {k: v.copy() for k, v in self.last_ping.items()}, self.sensed.copy(),
+                             dict(self.vessels), list(self.active))
+
+    def to_dict(self) -> dict:
+        return {"iteration": self.iteration, "p_global": self.p_global, "p_view": self.p_view,
+                "last_ping": self.last_ping, "sensed": self.sensed,
+                "vessels": {k: v.to_dict() for k, v in self.vessels.items()}, "active": self.active}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "WorldSnapshot":
+        return cls(int(d["iteration"]), np.asarray(d["p_global"], dtype=float),
+                   {k: np.asarray(v, dtype=float) for k, v in d["p_view"].items()},
+                   {k: np.asarray(v, dtype=np.int64) for k, v in d["last_ping"].items()},
+                   np.asarray(d["sensed"], dtype=bool),
+                   {k: VesselState.from_dict(v) for k, v in d["vessels"].items()}, list(d["active"]))
+
+
+def default_starts(scenario: Scenario) -> list[tuple[tuple[float, float, float], float]]:
+    """Start position and heading for every vessel: the file's own, else spread.
+
+    Vessels without a start are spread along the southern edge in equal strips (a
+    planner's default for a fleet entering an area), heading north; a lone vessel without
+    a start starts at the seed's (1000, 1000) heading toward the centre.
+    """
+    sx, sy, _ = scenario.grid.size_m
+    out = []
+    k = len(scenario.vessels)
+    for i, v in enumerate(scenario.vessels):
+        if v.start_m is not None:
+            start = tuple(float(c) for c in v.start_m)
+        elif k == 1:
+            start = (min(1000.0, sx / 2), min(1000.0, sy / 2), 0.0)
+        else:
+            start = ((i + 0.5) * sx / k, min(1000.0, sy / 2), 0.0)
+        if v.heading_deg is not None:
+            h = float(v.heading_deg)
+        else:
+            h = math.degrees(math.atan2(sy / 2 - start[1], sx / 2 - start[0])) if k == 1 else 90.0
+        out.append(((start[0], start[1], 0.0), h))
+    return out
+
+
+class World:
+    def __init__(self, scenario: Scenario, table: SETable | None = None, sharing: str = "map"):
+        if sharing not in SHARING_MODES:
+            raise ValueError(f"sharing must be one of {SHARING_MODES}, got {sharing!r}")
+        self.scenario = scenario
+        self.sharing = sharing
+        self.grid = Grid.from_spec(scenario.grid)
+        self.table = table if table is not None else build_sonar(scenario)
+        s = scenario.sonar
+        self.pd_model = PdModel(s.ts_mean_db, s.ts_sigma_db, s.pd_cap)
+        self.gain_table = np.asarray(s.directional_gain_db, dtype=float)
+        self.pfa = s.pfa
+        self.step_m = scenario.physics.step_m
+        self.inertia = scenario.physics.inertia
+        self.t_physical = scenario.sensing.t_physical_m
+        self.t_virtual = scenario.sensing.t_virtual_m
+        self.positions = self.grid.positions()
+        self.prior = self.grid.prior(scenario.grid)
+        self.rxss = self.grid.false_target_mask(scenario.grid)
+        self.depth_idx = self.table.depth_index(-self.positions[:, 2])
+        self.vessel_ids = [v.id for v in scenario.vessels]
+        self.reset(scenario.run.seed)
+
+    # -- Gym-like contract -------------------------------------------------------------
+    def reset(self, seed: int | None = None) -> dict[str, VesselState]:
+        self.seed = self.scenario.run.seed if seed is None else int(seed)
+        self.iteration = 0
+        self.p_global = self.prior.copy()
+        self.p_view = {vid: self.prior.copy() for vid in self.vessel_ids}
+        self.last_ping = {vid: np.zeros(self.grid.n, dtype=np.int64) for vid in self.vessel_ids}
+        self.last_ping_global = np.zeros(self.grid.n, dtype=np.int64)
+        self.sensed = np.zeros(self.grid.n, dtype=bool)
+        self.vessels: dict[str, VesselState] = {}
+        for spec, (start, h) in zip(self.scenario.vessels, default_starts(self.scenario)):
+            depth = spec.sonar_depth_m if spec.sonar_depth_m is not None else float(self.table.sonar_depths[0])
+            hr = math.radians(h)
+            v = (self.step_m * math.cos(hr), self.step_m * math.sin(hr), 0.0)
+            self.vessels[spec.id] = VesselState(start, v, h, snap_sonar_depth(depth, self.table.sonar_depths), 0)
+        self.active = list(self.vessel_ids)
+        self._mark_sensed()
+        return dict(self.vessels)
+
+    def view(self, vid: str) -> np.ndarray:
+        """The P_ND map vessel ``vid`` senses: its own for sharing ``none``, else global."""
+        return self.p_view[vid] if self.sharing == "none" else self.p_global
+
+    def sense(self, vid: str) -> Stimuli:
+        st = self.vessels[vid]
+        rx = self.positions[:, 0] - st.position[0]
+        ry = self.positions[:, 1] - st.position[1]
+        dist = np.hypot(rx, ry)
+        idx = np.flatnonzero(dist <= self.t_virtual)
+        rx, ry, dist = rx[idx], ry[idx], dist[idx]
+        bearing = np.degrees(np.arctan2(ry, rx))
+        dtheta = np.abs(np.mod(bearing - st.heading_deg + 180.0, 360.0) - 180.0)
+        se = self._se(st, bearing, dist, dtheta, idx)
+        last = self.last_ping[vid] if self.sharing == "none" else self.last_ping_global
+        others, other_ids = [], []
+        for oid in self.vessel_ids:
+            if oid != vid and oid in self.active:
+                op = self.vessels[oid].position
+                if math.hypot(op[0] - st.position[0], op[1] - st.position[1]) <= self.t_virtual:
+                    others.append(op)
+                    other_ids.append(oid)
+        return Stimuli(self.iteration, st, idx, self.positions[idx], dist, bearing, dtheta, se,
+                       self.view(vid)[idx].copy(), last[idx].copy(), self.rxss[idx],
+                       np.asarray(others, dtype=float).reshape(-1, 3), other_ids)
+
+    def step(self, moves: dict[str, Move]) -> dict[str, VesselState]:
+        """Apply the moves (filtered), then the pings; advance the clock by one."""
+        for vid in moves:
+            if vid not in self.vessels:
+                raise KeyError(f"no vessel {vid!r} in this world")
+        new = {}
+        for vid in sorted(self.active):
+            st = self.vessels[vid]
+            move = moves.get(vid) or coast(st)
+            new[vid] = filter_move(st, move, self.step_m, self.inertia, self.grid.size, self.table.sonar_depths)
+        self.vessels.update(new)
+        self.iteration += 1
+        for vid in sorted(self.active):
+            self._ping(vid)
+        self._mark_sensed()
+        return {vid: self.vessels[vid] for vid in sorted(self.active)}
+
+    def snapshot(self) -> WorldSnapshot:
+        return WorldSnapshot(self.iteration, self.p_global, self.p_view, self.last_ping, self.sensed,
+                             dict(self.vessels), list(self.active)).copy()
+
+    def restore(self, snap: WorldSnapshot) -> None:
+        snap = snap.copy()
+        self.iteration = snap.iteration
+        self.p_global = snap.p_global
+        self.p_view = snap.p_view
+        self.last_ping = snap.last_ping
+        self.last_ping_global = np.max(np.stack(list(snap.last_ping.values())), axis=0)
+        self.sensed = snap.sensed
+        self.vessels = dict(snap.vessels)
+        self.active = list(snap.active)
+
+    # -- measures ----------------------------------------------------------------------
+    def mean_p(self) -> float:
+        return float(self.p_global.mean())
+
+    def mean_p_sensed(self) -> float:
+        """Mean P_ND over the cells that have come within T_virtual of a vessel: the
+        quantity the seed's Fig. 9 plots (Orgsim.m averages over initialised elements)."""
+        return float(self.p_global[self.sensed].mean()) if self.sensed.any() else float(self.p_global.mean())
+
+    # -- internals ---------------------------------------------------------------------
+    def _se(self, st: VesselState, bearing, dist, dtheta, idx) -> np.ndarray:
+        base = self.table.lookup(st.position[0], st.position[1], st.sonar_depth_m, bearing, dist,
+                                 self.depth_idx[idx])
+        return base + directional_gain(dtheta, self.gain_table)
+
+    def _ping(self, vid: str) -> None:
+        st = self.vessels[vid]
+        rx = self.positions[:, 0] - st.position[0]
+        ry = self.positions[:, 1] - st.position[1]
+        dist = np.hypot(rx, ry)
+        idx = np.flatnonzero(dist < self.t_physical)
+        if idx.size == 0:
+            return
+        bearing = np.degrees(np.arctan2(ry[idx], rx[idx]))
+        dtheta = np.abs(np.mod(bearing - st.heading_deg + 180.0, 360.0) - 180.0)
+        pd = self.pd_model(self._se(st, bearing, dist[idx], dtheta, idx))
+        pd[self.rxss[idx]] = 0.0
+        self.p_global[idx] = bayes_no_detection(self.p_global[idx], pd, self.pfa)
+        self.p_view[vid][idx] = bayes_no_detection(self.p_view[vid][idx], pd, self.pfa)
+        self.last_ping[vid][idx] = self.iteration
+        self.last_ping_global[idx] = self.iteration
+
+    def _mark_sensed(self) -> None:
+        for vid in self.active:
+            p = self.vessels[vid].position
+            self.sensed |= np.hypot(self.positions[:, 0] - p[0], self.positions[:, 1] - p[1]) <= self.t_virtual
