@@ -1,0 +1,64 @@
+"""Long-term goals (section VI.C; SPEC section 7).
+
+- Static goals: PropertyObjects (waypoints, desirable areas) put in the long-term row
+  before the run, protected, all considered each iteration.
+- Dynamic goals (VI.C.1): each iteration the highest-ranked stimulus with
+  T_physical < d <= T_virtual is learned into the long-term row (LEARN merges it with a
+  similar remembered one). The row is finite, so old goals give way.
+
+Each iteration every remembered goal is refreshed (its distance from the vessel, its P_ND
+from the ORG's internal map) and REACTs against the long-term rules, without ranking.
+A goal attracts while its membership indicator is at least ``lt_min_membership``:
+goals whose P_ND has been reduced stop attracting by themselves, with no bookkeeping of
+which were "achieved". Their translated effects are averaged into the long-term reaction.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from org_agent.action import dist_effect_to_velocity
+from org_agent.memory import Core
+from org_agent.properties import EXTERNAL, LONGTERM, P, PropertySpace
+from org_agent.symbols import MemoryObject, PropertyObject, StimulusBatch
+
+__all__ = ["goal_from_stimulus", "static_goal", "longterm_reaction", "GOAL_TYPE"]
+
+GOAL_TYPE = EXTERNAL | LONGTERM
+
+
+def goal_from_stimulus(batch: StimulusBatch, i: int, cell: int) -> MemoryObject:
+    cond = PropertyObject(GOAL_TYPE)
+    for p in (P.POS, P.PROB, P.DIST):
+        cond.set(p, batch.values[i, PropertySpace.cols(p)])
+    return MemoryObject(cond, None, origin="goal", cell=int(cell))
+
+
+def static_goal(xyz, prob: float = 1.0) -> MemoryObject:
+    cond = PropertyObject(GOAL_TYPE).set(P.POS, np.asarray(xyz, dtype=float)).set(P.PROB, prob).set(P.DIST, 0.0)
+    return MemoryObject(cond, None, origin="static_goal", protected=True)
+
+
+def longterm_reaction(core: Core, space: PropertySpace, org_xy, internal_map: np.ndarray, min_m: float):
+    """(velocity (2,) or None, number of attracting goals, [(cluster id, m)])."""
+    row = core.rows["lt"]
+    goals = [j for j, mo in enumerate(row.items) if mo.effect is None and mo.condition.type == GOAL_TYPE]
+    if not goals:
+        return None, 0, []
+    for j in goals:
+        mo = row.items[j]
+        pos = mo.condition.values[space.cols(P.POS)]
+        mo.condition.values[space.cols(P.DIST)] = float(np.hypot(pos[0] - org_xy[0], pos[1] - org_xy[1]))
+        if mo.cell >= 0 and np.isfinite(internal_map[mo.cell]):
+            mo.condition.values[space.cols(P.PROB)] = internal_map[mo.cell]
+    row.changed()
+    batch = StimulusBatch(GOAL_TYPE, np.stack([row.items[j].condition.active for j in goals]),
+                          np.stack([row.items[j].condition.values for j in goals]))
+    r = core.react(batch)
+    ddist, ok = r.effect(P.DDIST)
+    keep = ok & (r.indicator >= min_m) & (r.indicator > 0)
+    trace = [(row.ids[goals[k]], float(r.indicator[k])) for k in np.flatnonzero(keep)]
+    if not keep.any():
+        return None, 0, trace
+    v = dist_effect_to_velocity(space, org_xy, batch.values[keep][:, space.cols(P.POS)], ddist[keep, 0])
+    return v.mean(axis=0), int(keep.sum()), trace

@@ -1,0 +1,260 @@
+"""The core's memory and its three modes: LEARN, REACT, RECALL (section VI, Appendix A).
+
+Memory has a reactive row (rules whose condition type has the REACTIVE bit; max 10
+clusters) and a long-term row (max 5 plus the static long-term goals and rules).
+
+LEARN clusters a MemoryObject into its row. With m the best membership of the input to
+the row's clusters and T_e the row's expansion threshold:
+- m < T_e and the row not full: a new cluster;
+- m < T_e and full: the cluster of least relevance
+  R_j = (1 - m_j) + iter_j / iter_now + mergecount_j + E_j + O_j is replaced (E: has an
+  effect; O: same type as the input); a cluster with an effect is only replaced by an
+  input with an effect, and protected clusters (instincts) never are;
+- otherwise the input merges into the best match: U <- U - U m + U_in m, for condition
+  and effect, merge count + 1, iteration updated.
+T_e decays on each creation or replacement: T_e <- T_e - alpha T_e exp(-1/N),
+N = max(1, clusters).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from org_agent.fuzzy import membership, reaction
+from org_agent.properties import N_PROPS, REACTIVE, P, PropertySpace
+from org_agent.symbols import MemoryObject, PropertyObject, StimulusBatch
+
+__all__ = ["Core", "Row", "Reaction"]
+
+
+@dataclass
+class Reaction:
+    """The core's reaction to a batch: effect values over ``cols`` and the membership
+    indicator (the largest m_j over clusters with an effect) of each input."""
+
+    cols: np.ndarray
+    values: np.ndarray  # (S, C')
+    valid: np.ndarray  # (S, C')
+    indicator: np.ndarray  # (S,)
+    strengths: np.ndarray  # (S, J) membership to each cluster with an effect
+    cluster_ids: list  # (J,) ids of those clusters
+
+    def effect(self, p: P):
+        """(values (S, size), valid (S,)) of property ``p``; all invalid where absent."""
+        c = PropertySpace.cols(p)
+        size = c.stop - c.start
+        i = int(np.searchsorted(self.cols, c.start))
+        S = self.indicator.shape[0]
+        if i + size > len(self.cols) or self.cols[i] != c.start:
+            return np.zeros((S, size)), np.zeros(S, dtype=bool)
+        return self.values[:, i:i + size], self.valid[:, i]
+
+    @property
+    def null(self) -> bool:
+        return not bool(self.valid.any()) if self.valid.size else True
+
+
+class Row:
+    """One memory row: a list of clusters and cached arrays over them."""
+
+    def __init__(self, name: str, capacity: int, t_e: float):
+        self.name = name
+        self.capacity = capacity
+        self.t_e = t_e
+        self.items: list[MemoryObject] = []
+        self.ids: list[int] = []
+        self._cache = None
+
+    def __len__(self):
+        return len(self.items)
+
+    def changed(self):
+        self._cache = None
+
+    def arrays(self):
+        if self._cache is None:
+            n = len(self.items)
+            C = PropertySpace.n_cols
+            cv, ca = np.zeros((n, C)), np.zeros((n, N_PROPS), dtype=bool)
+            ev, ea = np.zeros((n, C)), np.zeros((n, N_PROPS), dtype=bool)
+            types = np.zeros(n, dtype=int)
+            for j, mo in enumerate(self.items):
+                cv[j], ca[j], types[j] = mo.condition.values, mo.condition.active, mo.condition.type
+                if mo.effect is not None:
+                    ev[j], ea[j] = mo.effect.values, mo.effect.active
+            self._cache = (cv, ca, types, ev, ea, ea.any(axis=1))
+        return self._cache
+
+
+class Core:
+    def __init__(self, space: PropertySpace, max_rt: int = 10, max_lt: int = 5, t_e: float = 0.9,
+                 alpha: float = 0.01, variant: str = "text"):
+        self.space = space
+        self.alpha = alpha
+        self.variant = variant
+        self.rows = {"rt": Row("rt", max_rt, t_e), "lt": Row("lt", max_lt, t_e)}
+        self.history: list[dict] = []
+        self.next_id = 0
+
+    @staticmethod
+    def row_name(obj_type: int) -> str:
+        return "rt" if obj_type & REACTIVE else "lt"
+
+    def row_for(self, obj_type: int) -> Row:
+        return self.rows[self.row_name(obj_type)]
+
+    # -- membership --------------------------------------------------------------------
+    def memberships(self, batch: StimulusBatch, row: Row, effect_only: bool) -> tuple[np.ndarray, np.ndarray]:
+        cv, ca, types, ev, ea, has = row.arrays()
+        sel = np.flatnonzero(has) if effect_only else np.arange(len(row))
+        m = membership(self.space, batch.values, batch.active, batch.type, cv[sel], ca[sel], types[sel],
+                       self.variant)
+        return m, sel
+
+    # -- REACT -------------------------------------------------------------------------
+    def react(self, batch: StimulusBatch) -> Reaction:
+        row = self.row_for(batch.type)
+        S = batch.n
+        if len(row) == 0:
+            return Reaction(np.zeros(0, int), np.zeros((S, 0)), np.zeros((S, 0), bool), np.zeros(S),
+                            np.zeros((S, 0)), [])
+        m, sel = self.memberships(batch, row, effect_only=True)
+        _, _, _, ev, ea, _ = row.arrays()
+        cols, values, valid = reaction(self.space, m, ev[sel], ea[sel], self.variant)
+        indicator = m.max(axis=1) if m.shape[1] else np.zeros(S)
+        return Reaction(cols, values, valid, indicator, m, [row.ids[j] for j in sel])
+
+    # -- RECALL ------------------------------------------------------------------------
+    def recall(self, cond: PropertyObject, with_effect: bool | None = None) -> list[tuple[int, float]]:
+        """Similar remembered conditions of the same row, ranked by membership:
+        [(slot, m)], m > 0, descending. ``with_effect`` filters rules/memories."""
+        row = self.row_for(cond.type)
+        if len(row) == 0:
+            return []
+        m, sel = self.memberships(cond.as_batch(), row, effect_only=False)
+        _, _, _, _, _, has = row.arrays()
+        out = [(int(j), float(m[0, k])) for k, j in enumerate(sel)
+               if m[0, k] > 0 and (with_effect is None or bool(has[j]) == with_effect)]
+        return sorted(out, key=lambda t: (-t[1], t[0]))
+
+    # -- LEARN -------------------------------------------------------------------------
+    def learn(self, mo: MemoryObject, iteration: int) -> dict:
+        row = self.row_for(mo.condition.type)
+        mo.last_iter = iteration
+        if len(row) == 0:
+            return self._create(row, mo, iteration, 0.0)
+        m, _ = self.memberships(mo.condition.as_batch(), row, effect_only=False)
+        m = m[0]
+        best = int(np.argmax(m))
+        if m[best] >= row.t_e:
+            return self._merge(row, best, mo, float(m[best]), iteration)
+        if len(row) < row.capacity:
+            return self._create(row, mo, iteration, float(m[best]))
+        cv, ca, types, ev, ea, has = row.arrays()
+        has_effect = mo.effect is not None and bool(mo.effect.active.any())
+        eligible = np.array([not it.protected and (has_effect or not has[j]) for j, it in enumerate(row.items)])
+        if not eligible.any():
+            return self._event(row, -1, -1, "discarded", mo, iteration, float(m[best]))
+        rel = ((1.0 - m) + np.array([it.last_iter for it in row.items]) / max(iteration, 1)
+               + np.array([it.merge_count for it in row.items]) + has.astype(float)
+               + (types == mo.condition.type).astype(float))
+        rel = np.where(eligible, rel, np.inf)
+        j = int(np.argmin(rel))
+        old_id = row.ids[j]
+        row.items[j] = mo
+        row.ids[j] = self._new_id()
+        row.changed()
+        self._decay(row)
+        ev = self._event(row, j, row.ids[j], "replaced", mo, iteration, float(m[best]))
+        ev["replaced_id"] = old_id
+        return ev
+
+    def _create(self, row: Row, mo: MemoryObject, iteration: int, m: float) -> dict:
+        row.items.append(mo)
+        row.ids.append(self._new_id())
+        row.changed()
+        self._decay(row)
+        return self._event(row, len(row) - 1, row.ids[-1], "created", mo, iteration, m)
+
+    def _merge(self, row: Row, j: int, mo: MemoryObject, m: float, iteration: int) -> dict:
+        target = row.items[j]
+        target.condition = _merge_objects(target.condition, mo.condition, m)
+        if mo.effect is not None:
+            target.effect = mo.effect.copy() if target.effect is None else _merge_objects(target.effect, mo.effect, m)
+        target.merge_count += 1
+        target.last_iter = iteration
+        row.changed()
+        return self._event(row, j, row.ids[j], "merged", mo, iteration, m)
+
+    def _decay(self, row: Row) -> None:
+        n = max(1, len(row))
+        row.t_e = row.t_e - self.alpha * row.t_e * math.exp(-1.0 / n)
+
+    def _new_id(self) -> int:
+        self.next_id += 1
+        return self.next_id
+
+    def _event(self, row: Row, slot: int, cid: int, event: str, mo: MemoryObject, iteration: int, m: float) -> dict:
+        ev = {"iteration": iteration, "row": row.name, "slot": slot, "cluster": cid, "event": event,
+              "origin": mo.origin, "m": round(m, 6), "t_e": round(row.t_e, 6)}
+        self.history.append(ev)
+        return ev
+
+    # -- state -------------------------------------------------------------------------
+    def to_state(self) -> dict:
+        rows = {}
+        for name, row in self.rows.items():
+            rows[name] = {
+                "capacity": row.capacity, "t_e": row.t_e, "ids": list(row.ids),
+                "items": [_mo_to_state(mo) for mo in row.items],
+            }
+        return {"rows": rows, "next_id": self.next_id, "alpha": self.alpha, "variant": self.variant}
+
+    def load_state(self, state: dict) -> None:
+        self.alpha = float(state["alpha"])
+        self.variant = state["variant"]
+        self.next_id = int(state["next_id"])
+        for name, rs in state["rows"].items():
+            row = Row(name, int(rs["capacity"]), float(rs["t_e"]))
+            row.ids = [int(i) for i in rs["ids"]]
+            row.items = [_mo_from_state(d) for d in rs["items"]]
+            self.rows[name] = row
+
+
+def _merge_objects(old: PropertyObject, new: PropertyObject, m: float) -> PropertyObject:
+    """U <- U - U m + U_in m on common properties; properties only the input has are
+    adopted (mergeNodes in the listing)."""
+    out = old.copy()
+    common = PropertySpace.col_mask(old.active & new.active)
+    only_new = PropertySpace.col_mask(new.active & ~old.active)
+    out.values = np.where(common, old.values - old.values * m + new.values * m, out.values)
+    out.values = np.where(only_new, new.values, out.values)
+    out.active = old.active | new.active
+    return out
+
+
+def _po_to_state(po: PropertyObject | None):
+    if po is None:
+        return None
+    return {"type": int(po.type), "active": po.active.astype(bool).tolist(), "values": po.values.tolist()}
+
+
+def _po_from_state(d) -> PropertyObject | None:
+    if d is None:
+        return None
+    return PropertyObject(int(d["type"]), np.asarray(d["active"], dtype=bool), np.asarray(d["values"], dtype=float))
+
+
+def _mo_to_state(mo: MemoryObject) -> dict:
+    return {"condition": _po_to_state(mo.condition), "effect": _po_to_state(mo.effect),
+            "merge_count": mo.merge_count, "last_iter": mo.last_iter, "origin": mo.origin,
+            "protected": mo.protected, "label": mo.label, "cell": mo.cell}
+
+
+def _mo_from_state(d: dict) -> MemoryObject:
+    return MemoryObject(_po_from_state(d["condition"]), _po_from_state(d["effect"]), int(d["merge_count"]),
+                        int(d["last_iter"]), d["origin"], bool(d["protected"]), d.get("label", ""),
+                        int(d.get("cell", -1)))

@@ -1,0 +1,212 @@
+"""The ORG: one iteration of Fig. 2 (SPEC section 5).
+
+1. Sense: every stimulus within T_virtual REACTs; the top N by membership indicator are
+   the attention focus; their effects become velocities and are averaged.
+2. Long-term: the dynamic goal is learned, the goals react and their reaction is
+   averaged with the reactive one (or drives alone when fewer than MinRtStimuli react).
+3. Decision: self-reflection, then the move goes to the world; :meth:`Org.observe`
+   learns from what the environment filter made of it.
+
+An ORG holds no world: it sees :class:`world.Stimuli` and returns a :class:`world.Move`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from org_agent.action import attention_change, dist_effect_to_velocity
+from org_agent.decision import constraint_rule, internal_longterm, self_reflect
+from org_agent.longterm import goal_from_stimulus, longterm_reaction, static_goal
+from org_agent.memory import Core
+from org_agent.properties import EXTERNAL, INTERNAL, LONGTERM, REACTIVE, P, PropertySpace
+from org_agent.rules import parse_rule, rule_text
+from org_agent.sensing import attention_focus, stimulus_batch
+from org_agent.symbols import PropertyObject
+from schemas.scenario import Scenario
+from world.physics import Move, VesselState
+
+__all__ = ["Org", "Decision"]
+
+
+@dataclass
+class Decision:
+    move: Move
+    iteration: int
+    n_sensed: int
+    n_reacting: int
+    winners: np.ndarray  # flat cell indices of the attention focus
+    winner_indicator: np.ndarray
+    winner_strengths: np.ndarray  # (W, J) firing strength of each rule for each winner
+    rule_ids: list
+    centroid: tuple | None
+    intended: tuple  # velocity before self-reflection
+    requested: tuple  # velocity sent to the world
+    lt_goals: int
+    lt_trace: list = field(default_factory=list)
+    predicted_change: tuple | None = None
+
+
+class Org:
+    def __init__(self, scenario: Scenario, vessel_id: str, vessel_index: int, space: PropertySpace,
+                 n_cells: int, seed: int | None = None):
+        self.scenario = scenario
+        self.spec = scenario.org
+        self.vessel_id = vessel_id
+        self.vessel_index = vessel_index
+        self.seed = scenario.run.seed if seed is None else int(seed)
+        self.space = space
+        o = self.spec
+        lt_extra = len(o.longterm_rules) + len(o.static_goals)
+        self.core = Core(space, o.max_rt_clusters, o.max_lt_clusters + lt_extra, o.expansion_threshold,
+                         o.expansion_decay, o.variant)
+        for text in o.instincts:
+            mo = parse_rule(text, space, EXTERNAL | REACTIVE, origin="instinct")
+            mo.protected = True
+            self.core.learn(mo, 0)
+        for text in o.longterm_rules:
+            mo = parse_rule(text, space, EXTERNAL | LONGTERM, origin="rule")
+            mo.protected = True
+            self.core.learn(mo, 0)
+        for xyz in o.static_goals:
+            self.core.learn(static_goal(xyz), 0)
+        self.num_objects = o.num_objects
+        self.prob: float | None = None
+        self.dprob = 0.0
+        self.internal_map = np.full(n_cells, np.nan)
+        self.tried_params: list[int] = []
+        self.iteration = 0
+        self.v_prev = np.zeros(2)
+        self.pending: tuple | None = None
+        self.speculations = 0
+        self.alternates_adopted = 0
+
+    # -- one iteration -----------------------------------------------------------------
+    def state_object(self, vessel: VesselState) -> PropertyObject:
+        """The ORG's own state as an INTERNAL|REACTIVE PropertyObject (Initdata.m)."""
+        s = PropertyObject(INTERNAL | REACTIVE)
+        s.set(P.POS, vessel.position).set(P.DPOS, vessel.velocity)
+        s.set(P.PROB, self.prob if self.prob is not None else 0.0).set(P.DPROB, self.dprob)
+        s.set(P.SNR_DEPTH, vessel.sonar_depth_m).set(P.NUM_OBJECTS, self.num_objects)
+        s.set(P.THETA, vessel.heading_deg).set(P.SPECULATE, 1.0 if self.scenario.speculation.enabled else 0.0)
+        return s
+
+    def decide(self, stim) -> Decision:
+        """React to what the vessel senses and return the intended move."""
+        vessel: VesselState = stim.vessel
+        self.iteration = stim.iteration
+        org_xy = np.asarray(vessel.position[:2], dtype=float)
+        self.v_prev = np.asarray(vessel.velocity[:2], dtype=float)
+        space = self.space
+
+        # PROB: mean P_ND of what it senses; PROB' its change
+        if stim.n:
+            p = float(stim.prob.mean())
+            self.dprob = 0.0 if self.prob is None else p - self.prob
+            self.prob = p
+            self.internal_map[stim.idx] = stim.prob
+
+        # 1. sense and attend
+        batch = stimulus_batch(stim)
+        r = self.core.react(batch)
+        ddist, ok = r.effect(P.DDIST)
+        indicator = np.where(ok, r.indicator, 0.0)
+        n_reacting = int((indicator > 0).sum())
+        win = attention_focus(indicator, self.num_objects)
+        v_rt = None
+        if win.size:
+            v_rt = dist_effect_to_velocity(space, org_xy, stim.pos[win], ddist[win, 0]).mean(axis=0)
+            dnum, okn = r.effect(P.DNUM_OBJECTS)
+            if okn[win].any():
+                self.num_objects = attention_change(space, self.num_objects, float(dnum[win][okn[win], 0].mean()))
+
+        # 2. long-term goals: the best-ranked stimulus beyond T_physical joins the list
+        if self.spec.dynamic_lt_goals and stim.n:
+            far = np.flatnonzero((stim.dist > space.t_physical) & (indicator > 0))
+            if far.size:
+                best = far[np.lexsort((far, -indicator[far]))[0]]
+                self.core.learn(goal_from_stimulus(batch, int(best), int(stim.idx[best])), self.iteration)
+        v_lt, n_goals, lt_trace = longterm_reaction(self.core, space, org_xy, self.internal_map,
+                                                    self.spec.lt_min_membership)
+        if n_reacting < self.spec.min_rt_stimuli and v_lt is not None:
+            v = v_lt
+        elif v_rt is not None and v_lt is not None:
+            v = (v_rt + v_lt) / 2.0
+        elif v_rt is not None:
+            v = v_rt
+        else:
+            v = v_lt if v_lt is not None else self.v_prev.copy()
+
+        # 3. decision: self-reflection
+        intended = np.asarray(v, dtype=float)
+        requested, predicted = intended, None
+        if self.spec.self_reflect:
+            requested, predicted = self_reflect(self.core, intended, self.v_prev)
+            rl = internal_longterm(self.core, self.state_object(vessel))
+            if rl is not None:
+                dpos, okp = rl.effect(P.DPOS)
+                if okp[0]:
+                    requested = requested + dpos[0, :2]
+                dnum, okn = rl.effect(P.DNUM_OBJECTS)
+                if okn[0]:
+                    self.num_objects = attention_change(space, self.num_objects, float(dnum[0, 0]))
+        self.pending = (intended.copy(), self.v_prev.copy())
+        centroid = tuple(float(c) for c in stim.pos[win].mean(axis=0)) if win.size else None
+        move = Move(velocity=(float(requested[0]), float(requested[1])), sonar_depth_m=vessel.sonar_depth_m,
+                    attention=self.num_objects)
+        return Decision(move, self.iteration, stim.n, n_reacting, stim.idx[win], indicator[win],
+                        r.strengths[win] if r.strengths.size else np.zeros((win.size, 0)), r.cluster_ids,
+                        centroid, (float(intended[0]), float(intended[1])), move.velocity, n_goals, lt_trace,
+                        None if predicted is None else (float(predicted[0]), float(predicted[1])))
+
+    def observe(self, filtered: VesselState) -> dict | None:
+        """Learn from the environment filter's correction of the last move."""
+        if self.pending is None:
+            return None
+        intended, v_prev = self.pending
+        self.pending = None
+        if not self.spec.learn_constraints:
+            return None
+        mo = constraint_rule(intended, v_prev, filtered.velocity[:2])
+        if mo is None:
+            return None
+        return self.core.learn(mo, filtered.iteration)
+
+    # -- knowledge and state -----------------------------------------------------------
+    def knowledge(self) -> dict:
+        """What speculation may hand over: memory and parameters, not the vessel's state."""
+        return {"core": self.core.to_state(), "num_objects": self.num_objects,
+                "tried_params": list(self.tried_params)}
+
+    def adopt(self, knowledge: dict) -> None:
+        history = self.core.history
+        self.core.load_state(knowledge["core"])
+        self.core.history = history
+        self.num_objects = int(knowledge["num_objects"])
+        self.tried_params = [int(v) for v in knowledge["tried_params"]]
+
+    def to_state(self) -> dict:
+        return {"knowledge": self.knowledge(), "prob": self.prob, "dprob": self.dprob,
+                "internal_map": self.internal_map.copy(), "iteration": self.iteration,
+                "speculations": self.speculations, "alternates_adopted": self.alternates_adopted,
+                "vessel_id": self.vessel_id, "vessel_index": self.vessel_index, "seed": self.seed}
+
+    def load_state(self, state: dict) -> None:
+        self.adopt(state["knowledge"])
+        self.prob = state["prob"]
+        self.dprob = float(state["dprob"])
+        self.internal_map = np.asarray(state["internal_map"], dtype=float).copy()
+        self.iteration = int(state["iteration"])
+        self.speculations = int(state["speculations"])
+        self.alternates_adopted = int(state["alternates_adopted"])
+
+    def rule_base(self) -> list[dict]:
+        """Every cluster as rule text, with its origin and merge count."""
+        out = []
+        for name, row in self.core.rows.items():
+            for slot, (cid, mo) in enumerate(zip(row.ids, row.items)):
+                out.append({"row": name, "slot": slot, "cluster": cid, "origin": mo.origin,
+                            "merge_count": mo.merge_count, "last_iter": mo.last_iter, "protected": mo.protected,
+                            "label": mo.label, "rule": rule_text(mo)})
+        return out

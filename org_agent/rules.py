@@ -1,0 +1,175 @@
+"""A readable rule language for instincts and long-term goals (SPEC section 6).
+
+    [external|internal] [reactive|longterm]:
+        IF <prop> IS <value> [AND <prop> IS <value>]...
+        THEN <prop> IS <value> [AND ...]
+        [INTENT <prop> IS <value> [AND ...]]
+
+e.g. ``IF prob IS large_pos AND dtheta IS zero AND dist IS t_physical THEN ddist IS
+large_neg INTENT dprob IS large_neg`` (instinct 3). Keywords are case-insensitive.
+
+Properties are the names of :class:`org_agent.properties.P` (``prob``, ``dprob``,
+``dist``, ``ddist``, ``dtheta``, ``sir``, ``iter``, ``pos`` ...). Values are a set name
+(``large_neg`` ... ``large_pos``), a number, ``t_physical``/``t_virtual``, or ``x,y,z``
+for ``pos``. In a condition a set name is the support of the membership function, the
+set's value times the property's upper range (the note in Instinct.m): ``prob IS
+large_pos`` is P_ND = 1, ``dtheta IS zero`` is 1.8 degrees. In an effect a derivative
+property takes a normalised value in [-1, 1] that is scaled by its range when applied.
+INTENT properties are effects that map to no motor function; they say what a rule is for.
+``instinct1``, ``instinct2`` and ``instinct3`` stand for the seed's three instincts.
+"""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+
+from org_agent.properties import (EXTERNAL, INTERNAL, LONGTERM, MOTOR, NAMES, REACTIVE, SETS, SIZES, P,
+                                  PropertySpace, is_derivative, prop_by_name)
+from org_agent.symbols import MemoryObject, PropertyObject
+
+__all__ = ["RuleError", "parse_rule", "rule_text", "INSTINCTS"]
+
+INSTINCTS = {
+    "instinct1": "IF prob IS large_pos THEN ddist IS large_neg INTENT dprob IS large_neg",
+    "instinct2": "IF prob IS large_pos AND dtheta IS zero THEN ddist IS large_neg INTENT dprob IS large_neg",
+    "instinct3": ("IF prob IS large_pos AND dtheta IS zero AND dist IS t_physical "
+                  "THEN ddist IS large_neg INTENT dprob IS large_neg"),
+}
+
+
+class RuleError(ValueError):
+    """A rule that cannot be parsed; the message quotes the rule and names the problem."""
+
+
+_TOKEN = re.compile(r"\s+")
+
+
+def _type_of(words: list[str], default: int, rule: str) -> int:
+    t = default
+    for w in words:
+        if w == "external":
+            t = (t & ~INTERNAL) | EXTERNAL
+        elif w == "internal":
+            t = (t & ~EXTERNAL) | INTERNAL
+        elif w in ("reactive", "rt"):
+            t = (t & ~LONGTERM) | REACTIVE
+        elif w in ("longterm", "lt"):
+            t = (t & ~REACTIVE) | LONGTERM
+        else:
+            raise RuleError(f"rule {rule!r}: unknown type word {w!r} (use external|internal and reactive|longterm)")
+    return t
+
+
+def _value(p: P, text: str, space: PropertySpace, in_condition: bool, rule: str):
+    key = text.lower()
+    size = SIZES[p]
+    if key in SETS:
+        v = SETS[key]
+        if in_condition:
+            return np.full(size, v * float(np.max(np.abs(np.r_[space.lo[space.cols(p)], space.hi[space.cols(p)]]))))
+        return np.full(size, v)
+    if key == "t_physical":
+        return np.full(size, space.t_physical)
+    if key == "t_virtual":
+        return np.full(size, space.t_virtual)
+    parts = key.split(",")
+    try:
+        nums = [float(x) for x in parts]
+    except ValueError:
+        raise RuleError(f"rule {rule!r}: {text!r} is not a set ({', '.join(SETS)}), a number, "
+                        f"t_physical or t_virtual") from None
+    if len(nums) == 1:
+        nums = nums * size
+    if len(nums) != size:
+        raise RuleError(f"rule {rule!r}: property {NAMES[p]} takes {size} numbers, got {len(parts)}")
+    if not in_condition and is_derivative(p) and any(abs(x) > 1 for x in nums):
+        raise RuleError(f"rule {rule!r}: the effect on {NAMES[p]} is normalised to [-1, 1], got {text}")
+    return np.asarray(nums, dtype=float)
+
+
+def _clauses(words: list[str], rule: str, where: str):
+    """Split 'a IS b AND c IS d' into [(a, b), (c, d)]."""
+    out, i = [], 0
+    while i < len(words):
+        if i + 2 >= len(words) or words[i + 1].lower() != "is":
+            raise RuleError(f"rule {rule!r}: expected '<property> IS <value>' in the {where} part near "
+                            f"{' '.join(words[i:i + 3])!r}")
+        out.append((words[i], words[i + 2]))
+        i += 3
+        if i < len(words):
+            if words[i].lower() != "and":
+                raise RuleError(f"rule {rule!r}: expected AND in the {where} part, got {words[i]!r}")
+            i += 1
+    if not out:
+        raise RuleError(f"rule {rule!r}: the {where} part is empty")
+    return out
+
+
+def _prop(name: str, rule: str) -> P:
+    try:
+        return prop_by_name(name)
+    except KeyError:
+        raise RuleError(f"rule {rule!r}: unknown property {name!r}; known: {', '.join(NAMES.values())}") from None
+
+
+def parse_rule(text: str, space: PropertySpace, default_type: int = EXTERNAL | REACTIVE,
+               origin: str = "rule") -> MemoryObject:
+    """Parse one rule into a MemoryObject (condition + effect)."""
+    rule = text.strip()
+    if rule.lower() in INSTINCTS:
+        mo = parse_rule(INSTINCTS[rule.lower()], space, default_type, origin)
+        mo.label = rule.lower()
+        return mo
+    head, sep, body = rule.partition(":")
+    if sep and not head.strip().lower().startswith("if"):
+        obj_type = _type_of(head.lower().split(), default_type, rule)
+    else:
+        obj_type, body = default_type, rule
+    words = _TOKEN.split(body.strip())
+    if not words or words[0].lower() != "if":
+        raise RuleError(f"rule {rule!r}: a rule starts with IF")
+    low = [w.lower() for w in words]
+    if "then" not in low:
+        raise RuleError(f"rule {rule!r}: a rule needs THEN")
+    t = low.index("then")
+    k = low.index("intent") if "intent" in low else len(words)
+    if k < t:
+        raise RuleError(f"rule {rule!r}: INTENT comes after THEN")
+    cond = PropertyObject(obj_type)
+    for name, val in _clauses(words[1:t], rule, "IF"):
+        p = _prop(name, rule)
+        cond.set(p, _value(p, val, space, True, rule))
+    effect = PropertyObject(obj_type)
+    for name, val in _clauses(words[t + 1:k], rule, "THEN"):
+        p = _prop(name, rule)
+        effect.set(p, _value(p, val, space, False, rule))
+    if k < len(words):
+        for name, val in _clauses(words[k + 1:], rule, "INTENT"):
+            p = _prop(name, rule)
+            if p in MOTOR:
+                raise RuleError(f"rule {rule!r}: {name} maps to a motor function and cannot be an intent")
+            effect.set(p, _value(p, val, space, False, rule))
+    return MemoryObject(cond, effect, origin=origin, label=rule)
+
+
+def _fmt(v: np.ndarray) -> str:
+    return ",".join(f"{x:.6g}" for x in v)
+
+
+def rule_text(mo: MemoryObject) -> str:
+    """A MemoryObject back in the rule language (numbers, not set names)."""
+    t = mo.condition.type
+    head = ("internal" if t & INTERNAL else "external") + " " + ("longterm" if t & LONGTERM else "reactive")
+    conds = [f"{NAMES[p]} IS {_fmt(mo.condition.values[PropertySpace.cols(p)])}" for p in mo.condition.props()]
+    text = f"{head}: IF " + " AND ".join(conds)
+    if mo.effect is not None and mo.effect.active.any():
+        motor = [p for p in mo.effect.props() if p in MOTOR]
+        intent = [p for p in mo.effect.props() if p not in MOTOR]
+        if motor:
+            text += " THEN " + " AND ".join(f"{NAMES[p]} IS {_fmt(mo.effect.values[PropertySpace.cols(p)])}" for p in motor)
+        if intent:
+            text += (" INTENT " if motor else " THEN ") + " AND ".join(
+                f"{NAMES[p]} IS {_fmt(mo.effect.values[PropertySpace.cols(p)])}" for p in intent)
+    return text

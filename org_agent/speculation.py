@@ -1,0 +1,177 @@
+"""Speculation and experimentation (section VII.C-D; SPEC section 9).
+
+Every SpeculationInterval iterations the ORG snapshots the environment and runs itself
+unchanged and K alternates for N steps each on the snapshot, predicting sensory input
+with the ``world`` library. An alternate differs by one experiment:
+
+- ``param``: a random value of an active internal parameter (NUM_OBJECTS) not tried
+  before;
+- ``rule``: a new random rule for external stimuli, two random condition properties of
+  a virtual target with random values in range and a random DIST' effect in [-1, 1],
+  kept only if REACT does not already know it (its best membership to the rules is
+  below the expansion threshold, i.e. LEARN would make it a cluster of its own).
+
+Score = the total P_ND reduction over the N steps on the map the vessel senses, new
+cells included. If an alternate beats the unchanged ORG, the ORG adopts its knowledge
+and parameters (never its position: speculation does not move the real vessel) and,
+for a parameter experiment, LEARNs the internal rule condition = the value, effect
+PROB' = SMALL_NEG.
+
+:func:`run_alternate` is a plain function of (ORG state, world snapshot, experiment,
+steps) so that it can run in a worker process.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from org_agent.properties import EXTERNAL, INTERNAL, REACTIVE, SETS, P, PropertySpace
+from org_agent.seeding import SPECULATION, rng_for
+from org_agent.sensing import STIMULUS_PROPS
+from org_agent.symbols import MemoryObject, PropertyObject
+
+__all__ = ["Experiment", "SpecJob", "SpecResult", "make_experiments", "run_alternate", "speculate"]
+
+
+@dataclass
+class Experiment:
+    kind: str  # "none" | "param" | "rule"
+    value: float | None = None  # NUM_OBJECTS for "param"
+    rule: dict | None = None  # MemoryObject state for "rule"
+
+    def to_dict(self) -> dict:
+        return {"kind": self.kind, "value": self.value, "rule": self.rule}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Experiment":
+        return cls(d["kind"], d.get("value"), d.get("rule"))
+
+
+@dataclass
+class SpecJob:
+    org_state: dict
+    snapshot: object  # world.WorldSnapshot
+    experiment: Experiment
+    steps: int
+    vessel_id: str
+    sharing: str
+
+
+@dataclass
+class SpecResult:
+    score: float
+    knowledge: dict
+    experiment: Experiment
+    wall_s: float = 0.0
+    path: list = field(default_factory=list)
+
+
+def _random_rule(space: PropertySpace, rng: np.random.Generator) -> MemoryObject:
+    props = rng.choice(len(STIMULUS_PROPS), size=2, replace=False)
+    cond = PropertyObject(EXTERNAL | REACTIVE)
+    for k in sorted(int(i) for i in props):
+        p = STIMULUS_PROPS[k]
+        c = space.cols(p)
+        cond.set(p, space.lo[c] + rng.random(c.stop - c.start) * (space.hi[c] - space.lo[c]))
+    eff = PropertyObject(EXTERNAL | REACTIVE).set(P.DDIST, float(rng.uniform(-1.0, 1.0)))
+    return MemoryObject(cond, eff, origin="speculation")
+
+
+def make_experiments(org, iteration: int, tries: int = 8) -> list[Experiment]:
+    """The experiments of this speculation, drawn from the (seed, vessel, iteration) stream."""
+    from org_agent.memory import _mo_to_state
+
+    spec = org.scenario.speculation
+    rng = rng_for(org.seed, org.vessel_index, iteration, SPECULATION)
+    kinds = [k for k, on in (("param", spec.param_experiments), ("rule", spec.new_rules)) if on]
+    out: list[Experiment] = []
+    if not kinds:
+        return out
+    lo = int(org.space.lo[org.space.cols(P.NUM_OBJECTS)][0])
+    hi = int(org.space.hi[org.space.cols(P.NUM_OBJECTS)][0])
+    for a in range(spec.alternates):
+        kind = kinds[a % len(kinds)]
+        if kind == "param":
+            for _ in range(tries):
+                v = int(rng.integers(lo, hi + 1))
+                if v not in org.tried_params and v != org.num_objects:
+                    org.tried_params.append(v)
+                    out.append(Experiment("param", float(v)))
+                    break
+        else:
+            rt = org.core.rows["rt"]
+            for _ in range(tries):
+                mo = _random_rule(org.space, rng)
+                known = org.core.react(mo.condition.as_batch()).indicator
+                if known.size == 0 or known[0] < rt.t_e:
+                    out.append(Experiment("rule", rule=_mo_to_state(mo)))
+                    break
+    return out
+
+
+def run_alternate(job: SpecJob, scenario, table) -> SpecResult:
+    """Run one ORG (unchanged or with an experiment) for N steps on the snapshot."""
+    from org_agent.factory import org_from_state
+    from org_agent.memory import _mo_from_state
+    from world.world import World
+
+    t0 = time.perf_counter()
+    world = World(scenario, table, sharing=job.sharing)
+    world.restore(job.snapshot)
+    world.active = [job.vessel_id]
+    org = org_from_state(scenario, world, job.org_state)
+    exp = job.experiment
+    if exp.kind == "param":
+        org.num_objects = int(exp.value)
+    elif exp.kind == "rule":
+        org.core.learn(_mo_from_state(exp.rule), world.iteration)
+    p0 = world.view(job.vessel_id).copy()
+    path = []
+    for _ in range(job.steps):
+        d = org.decide(world.sense(job.vessel_id))
+        st = world.step({job.vessel_id: d.move})[job.vessel_id]
+        org.observe(st)
+        path.append(st.position[:2])
+    score = float((p0 - world.view(job.vessel_id)).sum())
+    return SpecResult(score, org.knowledge(), exp, time.perf_counter() - t0, path)
+
+
+Runner = Callable[[list[SpecJob]], list[SpecResult]]
+
+
+def speculate(org, snapshot, sharing: str, runner: Runner) -> dict:
+    """One speculation: the unchanged ORG and its alternates on ``snapshot``; the ORG
+    adopts the best alternate's knowledge if it beats the unchanged one. Returns a log
+    entry."""
+    iteration = snapshot.iteration
+    exps = make_experiments(org, iteration)
+    entry = {"iteration": iteration, "vessel": org.vessel_id, "experiments": [e.to_dict() for e in exps],
+             "scores": [], "adopted": None}
+    if not exps:
+        entry["skipped"] = "no new experiment"
+        return entry
+    state = org.to_state()
+    steps = org.scenario.speculation_steps
+    jobs = [SpecJob(state, snapshot, e, steps, org.vessel_id, sharing) for e in [Experiment("none")] + exps]
+    results = runner(jobs)
+    org.speculations += 1
+    scores = [r.score for r in results]
+    entry["scores"] = scores
+    best = int(np.argmax(scores[1:])) + 1
+    if scores[best] > scores[0]:
+        win = results[best]
+        org.adopt(win.knowledge)
+        org.alternates_adopted += 1
+        entry["adopted"] = best
+        if win.experiment.kind == "param":
+            org.num_objects = int(win.experiment.value)
+            cond = PropertyObject(INTERNAL | REACTIVE).set(P.NUM_OBJECTS, win.experiment.value)
+            eff = PropertyObject(INTERNAL | REACTIVE).set(P.DPROB, SETS["small_neg"])
+            org.core.learn(MemoryObject(cond, eff, origin="speculation"), iteration)
+        org.core.history.append({"iteration": iteration, "row": "-", "slot": -1, "cluster": -1,
+                                 "event": "adopted", "origin": "speculation", "m": 0.0, "t_e": 0.0})
+    return entry
