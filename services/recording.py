@@ -1,0 +1,191 @@
+"""The run folder (SPEC section 11), written the same way by the local loop and the
+world service.
+
+    scenario.json        the resolved scenario
+    summary.json         the figures of the run (see :meth:`Recorder.summary`)
+    trajectory.jsonl     one row per vessel and iteration
+    decisions.jsonl      per vessel and iteration: the winning stimuli and each rule's
+                         firing strength for them (``orgsearch explain``)
+    snapshots.npz        P_ND maps every ``snapshot_interval`` iterations and at the end
+    rules.jsonl          the rule base over time: clusters created, merged, replaced
+    rulebase.json        each vessel's rule base at the end
+    speculation.jsonl    one row per speculation
+    events.jsonl         vessels gone/rejoined, rejected messages, checkpoints
+    plots/*.png          the seed's Fig. 8, 9 and 12, the paths
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["Recorder", "first_iteration_below", "path_metrics"]
+
+
+def first_iteration_below(series, threshold: float):
+    for i, v in enumerate(series):
+        if v <= threshold:
+            return i
+    return None
+
+
+def path_metrics(positions: list, headings: list) -> tuple[float, float]:
+    """(path length m, mean |turn| deg per iteration)."""
+    p = np.asarray(positions, dtype=float).reshape(-1, 2)
+    length = float(np.hypot(*np.diff(p, axis=0).T).sum()) if len(p) > 1 else 0.0
+    h = np.asarray(headings, dtype=float)
+    turns = np.abs(np.mod(np.diff(h) + 180.0, 360.0) - 180.0) if len(h) > 1 else np.zeros(0)
+    return length, float(turns.mean()) if turns.size else 0.0
+
+
+def _json_default(o):
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, (np.integer,)):
+        return int(o)
+    if isinstance(o, (np.floating,)):
+        return float(o)
+    raise TypeError(f"not JSON serialisable: {type(o)}")
+
+
+class Recorder:
+    def __init__(self, scenario, world, out_dir: str | Path, planner: str = "org", sharing: str = "map"):
+        self.scenario = scenario
+        self.world = world
+        self.out = Path(out_dir)
+        self.out.mkdir(parents=True, exist_ok=True)
+        (self.out / "plots").mkdir(exist_ok=True)
+        self.planner = planner
+        self.sharing = sharing
+        self.vessel_ids = list(world.vessel_ids)
+        self.mean_p = [world.mean_p()]
+        self.mean_p_sensed = [world.mean_p_sensed()]
+        self.positions = {v: [world.vessels[v].position[:2]] for v in self.vessel_ids}
+        self.headings = {v: [world.vessels[v].heading_deg] for v in self.vessel_ids}
+        self.corrections = {v: [] for v in self.vessel_ids}
+        self.coasted = {v: [] for v in self.vessel_ids}
+        self.centroids = {v: [] for v in self.vessel_ids}
+        self.snapshots = {"p_global_0": world.p_global.copy()}
+        self.spec_count = 0
+        self.adopted = 0
+        self.spec_wall = 0.0
+        self._files = {name: open(self.out / f"{name}.jsonl", "w") for name in
+                       ("trajectory", "decisions", "rules", "speculation", "events")}
+        (self.out / "scenario.json").write_text(scenario.model_dump_json(indent=2))
+
+    def _write(self, name: str, row: dict) -> None:
+        self._files[name].write(json.dumps(row, default=_json_default, separators=(",", ":")) + "\n")
+
+    def event(self, row: dict) -> None:
+        self._write("events", row)
+
+    def rule_events(self, vessel: str, events: list[dict]) -> None:
+        for ev in events:
+            self._write("rules", {"vessel": vessel, **ev})
+
+    def speculation(self, entry: dict) -> None:
+        self.spec_count += 0 if entry.get("skipped") else 1
+        self.adopted += 1 if entry.get("adopted") is not None else 0
+        self.spec_wall += float(entry.get("wall_s", 0.0))
+        self._write("speculation", entry)
+
+    def iteration(self, it: int, states: dict, moves: dict, decisions: dict, coasted: set = frozenset()) -> None:
+        """Record iteration ``it`` (the world's clock after the step)."""
+        w = self.world
+        self.mean_p.append(w.mean_p())
+        self.mean_p_sensed.append(w.mean_p_sensed())
+        for vid in self.vessel_ids:
+            st = states.get(vid, w.vessels[vid])
+            mv = moves.get(vid)
+            d = decisions.get(vid)
+            self.positions[vid].append(st.position[:2])
+            self.headings[vid].append(st.heading_deg)
+            corr = None
+            if mv is not None:
+                corr = math.hypot(mv.velocity[0] - st.velocity[0], mv.velocity[1] - st.velocity[1])
+                self.corrections[vid].append(corr)
+            if vid in coasted:
+                self.coasted[vid].append(it)
+            row = {"iteration": it, "vessel": vid, "position": st.position, "velocity": st.velocity,
+                   "heading_deg": st.heading_deg, "sonar_depth_m": st.sonar_depth_m,
+                   "attention": mv.attention if mv is not None else None,
+                   "requested": mv.velocity if mv is not None else None,
+                   "correction_m": corr, "coasted": vid in coasted,
+                   "mean_p_view": float(w.view(vid).mean())}
+            if d is not None:
+                row.update({"centroid": d.centroid, "intended": d.intended, "n_sensed": d.n_sensed,
+                            "n_reacting": d.n_reacting, "lt_goals": d.lt_goals,
+                            "predicted_change": d.predicted_change})
+                self.centroids[vid].append(d.centroid)
+                self._write("decisions", {"iteration": it - 1, "vessel": vid, "winners": d.winners,
+                                          "indicator": np.round(d.winner_indicator, 6),
+                                          "strengths": np.round(d.winner_strengths, 6), "rules": d.rule_ids,
+                                          "lt": d.lt_trace})
+            self._write("trajectory", row)
+        if it % self.scenario.run.snapshot_interval == 0:
+            self._snapshot(it)
+
+    def _snapshot(self, it: int) -> None:
+        self.snapshots[f"p_global_{it}"] = self.world.p_global.copy()
+        if self.sharing == "none":
+            for vid in self.vessel_ids:
+                self.snapshots[f"p_{vid}_{it}"] = self.world.p_view[vid].copy()
+
+    def summary(self, wall_s: float, extra: dict | None = None) -> dict:
+        p0 = self.mean_p[0]
+        paths, turns, corr = {}, {}, {}
+        for vid in self.vessel_ids:
+            paths[vid], turns[vid] = path_metrics(self.positions[vid], self.headings[vid])
+            c = self.corrections[vid]
+            corr[vid] = float(np.mean(c)) if c else 0.0
+        t90 = first_iteration_below(self.mean_p, 0.1 * p0)
+        s = {
+            "scenario": self.scenario.name,
+            "planner": self.planner,
+            "agents": len(self.vessel_ids),
+            "vessels": self.vessel_ids,
+            "sharing": self.sharing,
+            "seed": self.world.seed,
+            "iterations": len(self.mean_p) - 1,
+            "dt_s": self.scenario.physics.dt_s,
+            "sonar_model": self.scenario.sonar.model,
+            "mean_p_initial": p0,
+            "mean_p_final": self.mean_p[-1],
+            "mean_p_by_iteration": self.mean_p,
+            "mean_p_sensed_by_iteration": self.mean_p_sensed,
+            "t80": first_iteration_below(self.mean_p, 0.2 * p0),
+            "t90": t90,
+            "path_length_m": paths,
+            "mean_abs_turn_deg": turns,
+            "filter_corrections_m": corr,
+            "path_length_to_t90_m": {v: path_metrics(self.positions[v][:t90 + 1], self.headings[v][:t90 + 1])[0]
+                                     for v in self.vessel_ids} if t90 is not None else None,
+            "coasted_iterations": self.coasted,
+            "speculations": self.spec_count,
+            "alternates_adopted": self.adopted,
+            "speculation_wall_share": (self.spec_wall / wall_s) if wall_s > 0 else 0.0,
+            "wall_s": wall_s,
+        }
+        if extra:
+            s.update(extra)
+        return s
+
+    def finish(self, wall_s: float, rulebases: dict, extra: dict | None = None, plots: bool = True) -> dict:
+        it = len(self.mean_p) - 1
+        if f"p_global_{it}" not in self.snapshots:
+            self._snapshot(it)
+        for f in self._files.values():
+            f.close()
+        np.savez_compressed(self.out / "snapshots.npz", **self.snapshots,
+                            grid_shape=np.asarray(self.world.grid.shape))
+        (self.out / "rulebase.json").write_text(json.dumps(rulebases, indent=1, default=_json_default))
+        summary = self.summary(wall_s, extra)
+        (self.out / "summary.json").write_text(json.dumps(summary, indent=1, default=_json_default))
+        if plots:
+            from services.plots import plot_run
+
+            plot_run(self.out)
+        return summary

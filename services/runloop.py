@@ -1,0 +1,118 @@
+"""The search loop in one process: every vessel's ORG against the world, lockstep.
+
+Per iteration, for each vessel in id order: speculate when due, sense, decide; then the
+world applies all moves and pings at once; then each ORG learns from its filtered state.
+The world service runs the same order over Zenoh, so both write the same summary.
+"""
+
+from __future__ import annotations
+
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+from org_agent.agent import VesselAgent
+from org_agent.speculation import SpecJob, SpecResult, run_alternate
+from services.recording import Recorder
+from world.sonar import build_sonar
+from world.world import World
+
+__all__ = ["run_local", "in_process_runner", "share_rules"]
+
+
+def in_process_runner(scenario, table):
+    def run(jobs: list[SpecJob]) -> list[SpecResult]:
+        return [run_alternate(j, scenario, table) for j in jobs]
+
+    return run
+
+
+def _pool_job(args):
+    job, scenario_json = args
+    from schemas.scenario import Scenario
+
+    scenario = Scenario.model_validate_json(scenario_json)
+    return run_alternate(job, scenario, build_sonar(scenario))
+
+
+def pool_runner(scenario, pool: ProcessPoolExecutor):
+    js = scenario.model_dump_json()
+
+    def run(jobs: list[SpecJob]) -> list[SpecResult]:
+        return list(pool.map(_pool_job, [(j, js) for j in jobs]))
+
+    return run
+
+
+def share_rules(agents: dict, iteration: int) -> None:
+    """``map+rules``: every ORG learns the rules the others learned this iteration
+    (speculation rules and adopted parameters; constraint rules are the vessel's own)."""
+    from org_agent.memory import _mo_from_state, _mo_to_state
+
+    fresh = {}
+    for vid, ag in agents.items():
+        fresh[vid] = []
+        row = ag.org.core.rows["rt"]
+        for mo in row.items:
+            if mo.origin == "speculation" and mo.last_iter == iteration and not mo.label.startswith("shared"):
+                fresh[vid].append(_mo_to_state(mo))
+    for vid, ag in agents.items():
+        for other, rules in fresh.items():
+            if other == vid:
+                continue
+            for st in rules:
+                mo = _mo_from_state(st)
+                mo.label = f"shared from {other}"
+                mo.origin = "shared"
+                ag.org.core.learn(mo, iteration)
+
+
+def run_local(scenario, out_dir: str | Path, seed: int | None = None, iterations: int | None = None,
+              sharing: str = "map", progress: bool = False, plots: bool = True) -> dict:
+    """Run the search in this process and write the run folder; returns summary.json."""
+    t0 = time.perf_counter()
+    if seed is not None:
+        scenario.run.seed = seed
+    if iterations is not None:
+        scenario.run.iterations = iterations
+    table = build_sonar(scenario, progress=progress)
+    world = World(scenario, table, sharing=sharing)
+    world.reset(scenario.run.seed)
+    pool = ProcessPoolExecutor(max_workers=2) if scenario.speculation.processes else None
+    runner = pool_runner(scenario, pool) if pool else in_process_runner(scenario, table)
+    agents = {vid: VesselAgent(scenario, world, vid, runner, sharing) for vid in world.vessel_ids}
+    rec = Recorder(scenario, world, out_dir, planner="org", sharing=sharing)
+    recorded = {vid: 0 for vid in agents}
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=scenario.run.iterations, desc=f"{scenario.name} x{len(agents)}", unit="it", mininterval=1.0)
+    try:
+        for _ in range(scenario.run.iterations):
+            decisions, moves = {}, {}
+            for vid in world.vessel_ids:
+                ag = agents[vid]
+                d, entry = ag.act(world.sense(vid), world.snapshot)
+                if entry is not None:
+                    rec.speculation(entry)
+                decisions[vid], moves[vid] = d, d.move
+            states = world.step(moves)
+            for vid, ag in agents.items():
+                ag.learn(states[vid])
+            if sharing == "map+rules":
+                share_rules(agents, world.iteration)
+            for vid, ag in agents.items():
+                rec.rule_events(vid, ag.org.core.history[recorded[vid]:])
+                recorded[vid] = len(ag.org.core.history)
+            rec.iteration(world.iteration, states, moves, decisions)
+            if bar:
+                bar.update(1)
+                bar.set_postfix(mean_p=f"{world.mean_p():.3f}")
+    finally:
+        if bar:
+            bar.close()
+        if pool:
+            pool.shutdown()
+    rulebases = {vid: ag.org.rule_base() for vid, ag in agents.items()}
+    return rec.finish(time.perf_counter() - t0, rulebases, plots=plots)
