@@ -72,9 +72,37 @@ class Recorder:
         self.spec_count = 0
         self.adopted = 0
         self.spec_wall = 0.0
-        self._files = {name: open(self.out / f"{name}.jsonl", "w") for name in
-                       ("trajectory", "decisions", "rules", "speculation", "events")}
+        self._files = {name: open(self.out / f"{name}.jsonl", "w") for name in self.FILES}
         (self.out / "scenario.json").write_text(scenario.model_dump_json(indent=2))
+
+    FILES = ("trajectory", "decisions", "rules", "speculation", "events")
+    _STATE = ("mean_p", "mean_p_sensed", "positions", "headings", "corrections", "coasted", "centroids",
+              "snapshots", "spec_count", "adopted", "spec_wall")
+
+    def to_state(self) -> dict:
+        """What a checkpoint keeps: the accumulated figures and the length of every
+        .jsonl file (flushed), so that :meth:`resume` continues the folder exactly."""
+        for f in self._files.values():
+            f.flush()
+        return {**{k: getattr(self, k) for k in self._STATE},
+                "offsets": {name: f.tell() for name, f in self._files.items()}}
+
+    @classmethod
+    def resume(cls, scenario, world, out_dir, state: dict, planner: str = "org", sharing: str = "map") -> "Recorder":
+        """A recorder continuing a run folder from :meth:`to_state`: the .jsonl files are
+        cut back to their length at the checkpoint."""
+        rec = cls.__new__(cls)
+        rec.scenario, rec.world, rec.out, rec.planner, rec.sharing = scenario, world, Path(out_dir), planner, sharing
+        rec.vessel_ids = list(world.vessel_ids)
+        for k in cls._STATE:
+            setattr(rec, k, state[k])
+        rec._files = {}
+        for name in cls.FILES:
+            f = open(rec.out / f"{name}.jsonl", "r+")
+            f.truncate(int(state["offsets"][name]))
+            f.seek(0, 2)
+            rec._files[name] = f
+        return rec
 
     def _write(self, name: str, row: dict) -> None:
         self._files[name].write(json.dumps(row, default=_json_default, separators=(",", ":")) + "\n")

@@ -17,7 +17,7 @@ from services.recording import Recorder
 from world.sonar import build_sonar
 from world.world import World
 
-__all__ = ["run_local", "in_process_runner", "share_rules"]
+__all__ = ["run_local", "in_process_runner", "share_rules", "fresh_rules", "learn_shared"]
 
 
 def in_process_runner(scenario, table):
@@ -44,27 +44,34 @@ def pool_runner(scenario, pool: ProcessPoolExecutor):
     return run
 
 
+def fresh_rules(org, iteration: int) -> list[dict]:
+    """The rules an ORG learned fresh this iteration that ``map+rules`` shares:
+    speculation rules and adopted parameters (constraint rules are the vessel's own)."""
+    from org_agent.memory import _mo_to_state
+
+    return [_mo_to_state(mo) for mo in org.core.rows["rt"].items
+            if mo.origin == "speculation" and mo.last_iter == iteration and not mo.label.startswith("shared")]
+
+
+def learn_shared(org, source: str, rules: list[dict], iteration: int) -> None:
+    """LEARN the rules vessel ``source`` shared, in their order."""
+    from org_agent.memory import _mo_from_state
+
+    for st in rules:
+        mo = _mo_from_state(st)
+        mo.label = f"shared from {source}"
+        mo.origin = "shared"
+        org.core.learn(mo, iteration)
+
+
 def share_rules(agents: dict, iteration: int) -> None:
     """``map+rules``: every ORG learns the rules the others learned this iteration
-    (speculation rules and adopted parameters; constraint rules are the vessel's own)."""
-    from org_agent.memory import _mo_from_state, _mo_to_state
-
-    fresh = {}
-    for vid, ag in agents.items():
-        fresh[vid] = []
-        row = ag.org.core.rows["rt"]
-        for mo in row.items:
-            if mo.origin == "speculation" and mo.last_iter == iteration and not mo.label.startswith("shared"):
-                fresh[vid].append(_mo_to_state(mo))
+    (:func:`fresh_rules`), receivers and sources in vessel order."""
+    fresh = {vid: fresh_rules(ag.org, iteration) for vid, ag in agents.items()}
     for vid, ag in agents.items():
         for other, rules in fresh.items():
-            if other == vid:
-                continue
-            for st in rules:
-                mo = _mo_from_state(st)
-                mo.label = f"shared from {other}"
-                mo.origin = "shared"
-                ag.org.core.learn(mo, iteration)
+            if other != vid:
+                learn_shared(ag.org, other, rules, iteration)
 
 
 def run_local(scenario, out_dir: str | Path, seed: int | None = None, iterations: int | None = None,

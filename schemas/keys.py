@@ -1,0 +1,135 @@
+"""Every Zenoh key expression of a run, with the model its payload carries.
+
+All keys live under ``org/<run>/``; ``<id>`` is a vessel id of the scenario. Payloads
+are msgpack-encoded models of :mod:`schemas.messages` (:func:`schemas.messages.to_wire`).
+
+===============================  ==================  ==================  ===========================
+key                              from -> to          model               when
+===============================  ==================  ==================  ===========================
+org/<run>/world/tick             world -> all        Tick                each phase of an iteration
+org/<run>/vessel/<id>/stimuli    world -> agent      StimuliMsg          iteration start
+org/<run>/vessel/<id>/move       agent -> world      MoveMsg             answer to stimuli
+org/<run>/vessel/<id>/filtered   world -> agent      FilteredMsg         after the world's step
+org/<run>/vessel/<id>/learned    agent -> world      LearnedMsg          answer to filtered / rules
+org/<run>/vessel/<id>/rules      world -> agent      RulesMsg            map+rules, fresh rules exist
+org/<run>/vessel/<id>/knowledge  agent -> world      KnowledgeMsg        checkpoint iterations, end
+org/<run>/vessel/<id>/alive      agent (liveliness)  (token)             while the agent runs
+org/<run>/world/snapshot         queryable on world  SnapshotReply       speculation, monitoring
+org/<run>/world/scenario         queryable on world  ScenarioReply       an agent joins
+org/<run>/world/events           world -> all        EventMsg            rejected, gone, rejoined, ...
+org/<run>/control/stop           launcher/world      StopMsg             shutdown
+===============================  ==================  ==================  ===========================
+
+The world accepts on a vessel's key only a message whose ``sender`` is that vessel.
+"""
+
+from __future__ import annotations
+
+import re
+
+from schemas import messages as m
+
+__all__ = ["KEYS", "VESSEL_LEAVES", "tick", "stimuli", "move", "filtered", "learned", "rules", "knowledge",
+           "alive", "snapshot", "scenario", "events", "stop", "vessel_key", "all_vessels", "parse_vessel_key",
+           "valid_id"]
+
+_ID = re.compile(m.ID_PATTERN)
+
+
+def valid_id(s: str) -> bool:
+    return bool(_ID.match(s))
+
+
+def _run(run: str) -> str:
+    if not valid_id(run):
+        raise ValueError(f"run id {run!r} must match {m.ID_PATTERN}")
+    return f"org/{run}"
+
+
+def tick(run: str) -> str:
+    return f"{_run(run)}/world/tick"
+
+
+def snapshot(run: str) -> str:
+    return f"{_run(run)}/world/snapshot"
+
+
+def scenario(run: str) -> str:
+    return f"{_run(run)}/world/scenario"
+
+
+def events(run: str) -> str:
+    return f"{_run(run)}/world/events"
+
+
+def stop(run: str) -> str:
+    return f"{_run(run)}/control/stop"
+
+
+def vessel_key(run: str, vid: str, leaf: str) -> str:
+    if vid != "*" and not valid_id(vid):
+        raise ValueError(f"vessel id {vid!r} must match {m.ID_PATTERN}")
+    return f"{_run(run)}/vessel/{vid}/{leaf}"
+
+
+def stimuli(run: str, vid: str) -> str:
+    return vessel_key(run, vid, "stimuli")
+
+
+def move(run: str, vid: str) -> str:
+    return vessel_key(run, vid, "move")
+
+
+def filtered(run: str, vid: str) -> str:
+    return vessel_key(run, vid, "filtered")
+
+
+def learned(run: str, vid: str) -> str:
+    return vessel_key(run, vid, "learned")
+
+
+def rules(run: str, vid: str) -> str:
+    return vessel_key(run, vid, "rules")
+
+
+def knowledge(run: str, vid: str) -> str:
+    return vessel_key(run, vid, "knowledge")
+
+
+def alive(run: str, vid: str) -> str:
+    return vessel_key(run, vid, "alive")
+
+
+def all_vessels(run: str, leaf: str) -> str:
+    """``org/<run>/vessel/*/<leaf>``: one subscription for every vessel."""
+    return vessel_key(run, "*", leaf)
+
+
+def parse_vessel_key(key: str) -> tuple[str, str, str] | None:
+    """(run, vessel id, leaf) of a vessel key, None for any other key."""
+    parts = str(key).split("/")
+    if len(parts) != 5 or parts[0] != "org" or parts[2] != "vessel":
+        return None
+    return parts[1], parts[3], parts[4]
+
+
+#: leaf -> (model, direction) of the per-vessel keys
+VESSEL_LEAVES = {
+    "stimuli": (m.StimuliMsg, "world -> agent"),
+    "move": (m.MoveMsg, "agent -> world"),
+    "filtered": (m.FilteredMsg, "world -> agent"),
+    "learned": (m.LearnedMsg, "agent -> world"),
+    "rules": (m.RulesMsg, "world -> agent"),
+    "knowledge": (m.KnowledgeMsg, "agent -> world"),
+    "alive": (None, "agent liveliness token"),
+}
+
+#: key name -> (key function, model or None, direction)
+KEYS = {
+    "tick": (tick, m.Tick, "world -> all"),
+    "snapshot": (snapshot, m.SnapshotReply, "queryable on world"),
+    "scenario": (scenario, m.ScenarioReply, "queryable on world"),
+    "events": (events, m.EventMsg, "world -> all"),
+    "stop": (stop, m.StopMsg, "launcher/world -> all"),
+    **{leaf: (globals()[leaf], model, d) for leaf, (model, d) in VESSEL_LEAVES.items()},
+}

@@ -1,0 +1,297 @@
+"""The wire messages: one pydantic model per key expression (see :mod:`schemas.keys`).
+
+Every message carries the run id, the sender (a vessel id, ``world`` or ``launcher``)
+and the iteration it belongs to. Arrays are numpy arrays (carried by
+:mod:`schemas.codec` as dtype, shape and raw bytes, so they arrive bit-exact); a model
+checks their kind and number of dimensions. Models forbid unknown fields.
+
+    raw = to_wire(MoveMsg(...))
+    msg = from_wire(MoveMsg, raw)   # raises WireError (CodecError or ValidationError inside)
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, PlainValidator, ValidationError, model_validator
+
+from schemas.codec import CodecError, decode, encode
+
+__all__ = [
+    "ID_PATTERN", "Msg", "VesselStateModel", "Tick", "StimuliMsg", "DecisionModel", "MoveMsg", "FilteredMsg",
+    "LearnedMsg", "SharedRule", "RulesMsg", "KnowledgeMsg", "SnapshotReply", "ScenarioReply", "EventMsg",
+    "StopMsg", "WireError", "to_wire", "from_wire",
+]
+
+#: run ids, vessel ids and senders
+ID_PATTERN = r"^[A-Za-z0-9_-]{1,64}$"
+
+
+def _array(kinds: str, ndim: int):
+    def check(v):
+        if not isinstance(v, np.ndarray):
+            raise ValueError(f"expected a numpy array, got {type(v).__name__}")
+        if v.dtype.kind not in kinds:
+            raise ValueError(f"expected an array of kind {kinds!r}, got dtype {v.dtype}")
+        if v.ndim != ndim:
+            raise ValueError(f"expected a {ndim}-d array, got shape {v.shape}")
+        return v
+
+    return Annotated[np.ndarray, PlainValidator(check)]
+
+
+Floats = _array("f", 1)
+Floats2 = _array("f", 2)
+Ints = _array("iu", 1)
+Bools = _array("b", 1)
+
+
+class _Base(BaseModel):
+    model_config = ConfigDict(extra="forbid", arbitrary_types_allowed=True)
+
+
+class Msg(_Base):
+    run: str = Field(pattern=ID_PATTERN)
+    sender: str = Field(pattern=ID_PATTERN)
+    iteration: int = Field(ge=0)
+
+
+class VesselStateModel(_Base):
+    """:class:`world.physics.VesselState` on the wire."""
+
+    position: tuple[float, float, float]
+    velocity: tuple[float, float, float]
+    heading_deg: float
+    sonar_depth_m: float
+    iteration: int = Field(ge=0)
+
+    @classmethod
+    def of(cls, st) -> "VesselStateModel":
+        return cls(position=st.position, velocity=st.velocity, heading_deg=st.heading_deg,
+                   sonar_depth_m=st.sonar_depth_m, iteration=st.iteration)
+
+    def to_state(self):
+        from world.physics import VesselState
+
+        return VesselState(self.position, self.velocity, self.heading_deg, self.sonar_depth_m, self.iteration)
+
+
+class Tick(Msg):
+    """The world's clock: a new phase of an iteration has begun."""
+
+    phase: Literal["stimuli", "filtered", "rules", "done"]
+    live: list[str]
+    deadline_s: float = Field(gt=0)
+
+
+class StimuliMsg(Msg):
+    """What one vessel senses at ``iteration`` (world.Stimuli), and its physical state.
+    ``org_state`` is set when the world wants the agent to (re)load its ORG: after the
+    world resumed from a checkpoint, or when a restarted agent rejoins its vessel."""
+
+    vessel: VesselStateModel
+    idx: Ints
+    pos: Floats2
+    dist: Floats
+    bearing: Floats
+    dtheta: Floats
+    se: Floats
+    prob: Floats
+    last_iter: Ints
+    rxss: Bools
+    others: Floats2
+    other_ids: list[str]
+    org_state: dict[str, Any] | None = None
+
+    @model_validator(mode="after")
+    def _lengths(self):
+        n = self.idx.shape[0]
+        for name in ("dist", "bearing", "dtheta", "se", "prob", "last_iter", "rxss"):
+            if getattr(self, name).shape[0] != n:
+                raise ValueError(f"{name} has {getattr(self, name).shape[0]} entries, idx has {n}")
+        if self.pos.shape != (n, 3):
+            raise ValueError(f"pos has shape {self.pos.shape}, expected ({n}, 3)")
+        if self.others.shape[1:] != (3,) or self.others.shape[0] != len(self.other_ids):
+            raise ValueError("others must be (K, 3) with one id per row")
+        return self
+
+    @classmethod
+    def of(cls, run: str, stim, org_state: dict | None = None) -> "StimuliMsg":
+        return cls(run=run, sender="world", iteration=stim.iteration, vessel=VesselStateModel.of(stim.vessel),
+                   idx=stim.idx, pos=stim.pos, dist=stim.dist, bearing=stim.bearing, dtheta=stim.dtheta,
+                   se=stim.se, prob=stim.prob, last_iter=stim.last_iter, rxss=stim.rxss,
+                   others=np.asarray(stim.others, dtype=float).reshape(-1, 3), other_ids=list(stim.other_ids),
+                   org_state=org_state)
+
+    def to_stimuli(self):
+        from world.world import Stimuli
+
+        return Stimuli(self.iteration, self.vessel.to_state(), self.idx, self.pos, self.dist, self.bearing,
+                       self.dtheta, self.se, self.prob, self.last_iter, self.rxss, self.others, list(self.other_ids))
+
+
+class DecisionModel(_Base):
+    """The fields of :class:`org_agent.Decision` the run folder records (the move apart)."""
+
+    n_sensed: int = Field(ge=0)
+    n_reacting: int = Field(ge=0)
+    winners: Ints
+    winner_indicator: Floats
+    winner_strengths: Floats2
+    rule_ids: list[int]
+    centroid: tuple[float, float, float] | None
+    intended: tuple[float, float]
+    requested: tuple[float, float]
+    lt_goals: int = Field(ge=0)
+    lt_trace: list[tuple[int, float]]
+    predicted_change: tuple[float, float] | None
+
+    @model_validator(mode="after")
+    def _lengths(self):
+        w = self.winners.shape[0]
+        if self.winner_indicator.shape[0] != w or self.winner_strengths.shape[0] != w:
+            raise ValueError("winners, winner_indicator and winner_strengths disagree in length")
+        if self.winner_strengths.shape[1] != len(self.rule_ids):
+            raise ValueError("winner_strengths needs one column per rule id")
+        return self
+
+    @classmethod
+    def of(cls, d) -> "DecisionModel":
+        return cls(n_sensed=d.n_sensed, n_reacting=d.n_reacting, winners=np.asarray(d.winners),
+                   winner_indicator=np.asarray(d.winner_indicator, dtype=float),
+                   winner_strengths=np.asarray(d.winner_strengths, dtype=float).reshape(len(d.winners), -1),
+                   rule_ids=list(d.rule_ids), centroid=d.centroid, intended=d.intended, requested=d.requested,
+                   lt_goals=d.lt_goals, lt_trace=list(d.lt_trace), predicted_change=d.predicted_change)
+
+    def to_decision(self, move, iteration: int):
+        from org_agent.org import Decision
+
+        return Decision(move, iteration, self.n_sensed, self.n_reacting, self.winners, self.winner_indicator,
+                        self.winner_strengths, self.rule_ids, self.centroid, self.intended, self.requested,
+                        self.lt_goals, [tuple(t) for t in self.lt_trace], self.predicted_change)
+
+
+RuleEvent = dict[str, int | float | str]
+
+
+class MoveMsg(Msg):
+    """A vessel's intended move for ``iteration``, with what the run folder records of
+    the decision, the speculation log entry (if it speculated) and the ORG's new
+    rule-base events (``core.history``) since its last message."""
+
+    velocity: tuple[float, float]
+    sonar_depth_m: float
+    attention: int
+    decision: DecisionModel
+    speculation: dict[str, Any] | None = None
+    events: list[RuleEvent] = []
+    timing: dict[str, float] = {}
+
+    def to_move(self):
+        from world.physics import Move
+
+        return Move(velocity=self.velocity, sonar_depth_m=self.sonar_depth_m, attention=self.attention)
+
+
+class FilteredMsg(Msg):
+    """The vessel's state after the environment filter (``iteration`` is the world's
+    clock after the step). ``want_state``: also send the ORG's state on the knowledge
+    key (a checkpoint or the end is due)."""
+
+    vessel: VesselStateModel
+    want_state: bool = False
+
+
+class LearnedMsg(Msg):
+    """The agent learned from a FilteredMsg (``phase`` filtered) or from the other
+    vessels' rules (``phase`` rules): its new rule-base events and, for ``map+rules``,
+    the rules it learned fresh this iteration (memory-object states)."""
+
+    phase: Literal["filtered", "rules"]
+    events: list[RuleEvent] = []
+    fresh_rules: list[dict[str, Any]] = []
+    timing: dict[str, float] = {}
+
+
+class SharedRule(_Base):
+    source: str = Field(pattern=ID_PATTERN)
+    rule: dict[str, Any]
+
+
+class RulesMsg(Msg):
+    """``map+rules``: the rules the other vessels learned this iteration, in the order
+    every agent learns them (services.runloop.share_rules)."""
+
+    rules: list[SharedRule]
+    want_state: bool = False
+
+
+class KnowledgeMsg(Msg):
+    """The ORG's serialized state (org_agent.Org.to_state) at ``iteration``, kept with
+    the world's checkpoint so that a restarted agent resumes with what it learned."""
+
+    state: dict[str, Any]
+
+
+class SnapshotReply(Msg):
+    """The world at ``iteration`` (world.WorldSnapshot.to_dict)."""
+
+    snapshot: dict[str, Any]
+
+
+class ScenarioReply(Msg):
+    """The run's resolved scenario and settings, for agents joining the run."""
+
+    scenario: dict[str, Any]
+    sharing: Literal["none", "map", "map+rules"]
+    seed: int
+    iterations: int
+    vessels: list[str]
+    checkpoint_every: int = Field(ge=1)
+
+
+class EventMsg(Msg):
+    """Rejected messages (with the key and the reason), vessels gone or rejoined,
+    checkpoints, resume, the end of the run."""
+
+    event: str
+    vessel: str | None = None
+    key: str | None = None
+    reason: str | None = None
+    detail: dict[str, Any] = {}
+
+
+class StopMsg(Msg):
+    """Shut down (the world at the end of the run, or the launcher)."""
+
+    reason: str = "done"
+
+
+class WireError(ValueError):
+    """A payload that is not a valid message of the expected model. ``kind`` is
+    ``codec`` (not msgpack / bad array) or ``schema`` (pydantic validation failed)."""
+
+    def __init__(self, kind: str, message: str):
+        super().__init__(message)
+        self.kind = kind
+
+
+def to_wire(msg: BaseModel) -> bytes:
+    return encode(msg.model_dump())
+
+
+def from_wire(model: type[BaseModel], data: bytes):
+    try:
+        obj = decode(data)
+    except CodecError as e:
+        raise WireError("codec", str(e)) from None
+    if not isinstance(obj, dict):
+        raise WireError("schema", f"expected a map for {model.__name__}, got {type(obj).__name__}")
+    try:
+        return model.model_validate(obj)
+    except ValidationError as e:
+        first = e.errors()[0]
+        loc = ".".join(str(p) for p in first["loc"]) or "(top level)"
+        raise WireError("schema", f"{model.__name__}: {e.error_count()} error(s), first at {loc}: {first['msg']}") \
+            from None

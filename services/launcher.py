@@ -1,0 +1,145 @@
+"""``orgsearch run`` over Zenoh: the whole system on this machine with one command.
+
+Without ``connect`` the launcher opens a Zenoh router in its own process on
+127.0.0.1 (a free port); with it, every process joins that router instead. It starts
+the world service and one agent process per vessel (``orgsearch services ...``, with
+this source tree first on PYTHONPATH), follows the world's clock for the progress bar,
+and when the world has written the run folder it stops the agents (stop message, then
+SIGINT, then SIGKILL) and closes the router. Each process logs to ``<out>/logs/``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+import uuid
+from pathlib import Path
+
+__all__ = ["run_distributed", "service_cmd", "child_env", "stop_process"]
+
+_ROOT = str(Path(__file__).resolve().parent.parent)
+
+
+def child_env(extra: dict | None = None) -> dict:
+    """The environment of a child service: this source tree first on PYTHONPATH."""
+    env = dict(os.environ)
+    env["PYTHONPATH"] = _ROOT + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    env.setdefault("PYTHONUNBUFFERED", "1")
+    env.update(extra or {})
+    return env
+
+
+def service_cmd(service: str, *args: str) -> list[str]:
+    return [sys.executable, "-m", "services.cli", "services", service, *args]
+
+
+def stop_process(p: subprocess.Popen, grace_s: float = 5.0) -> int | None:
+    """Wait ``grace_s`` for ``p`` to exit, then SIGINT, then SIGKILL."""
+    for sig in (None, signal.SIGINT, signal.SIGKILL):
+        if p.poll() is not None:
+            break
+        if sig is not None:
+            p.send_signal(sig)
+        try:
+            p.wait(timeout=grace_s)
+        except subprocess.TimeoutExpired:
+            pass
+    return p.poll()
+
+
+def run_distributed(scenario, out_dir, seed: int | None = None, iterations: int | None = None, sharing: str = "map",
+                    connect: str | None = None, progress: bool = False, deadline_s: float = 60.0,
+                    workers: str = "fork", checkpoint_every: int = 10, plots: bool = True,
+                    run_id: str | None = None) -> dict:
+    """Run the search as world + agent processes over Zenoh; returns summary.json."""
+    import zenoh
+
+    from schemas import keys
+    from schemas.messages import StopMsg, Tick, WireError, from_wire, to_wire
+    from services.router import free_port
+    from services.zconfig import make_config
+
+    out = Path(out_dir)
+    (out / "logs").mkdir(parents=True, exist_ok=True)
+    sc = scenario.model_copy(deep=True)
+    if seed is not None:
+        sc.run.seed = seed
+    if iterations is not None:
+        sc.run.iterations = iterations
+    run = run_id or uuid.uuid4().hex[:12]
+    if connect:
+        endpoint = connect
+        zconf = make_config("client", connect=[endpoint])
+    else:
+        endpoint = f"tcp/127.0.0.1:{free_port()}"
+        zconf = make_config("router", listen=[endpoint])
+    tmp = tempfile.TemporaryDirectory(prefix="orgsearch-")
+    scen_file = Path(tmp.name) / "scenario.json"
+    scen_file.write_text(sc.model_dump_json())
+    procs: dict[str, subprocess.Popen] = {}
+    logs = []
+    bar = None
+    session = zenoh.open(zconf)
+    try:
+        ticks = []
+        if progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=sc.run.iterations, desc=f"{sc.name} x{len(sc.vessels)} over Zenoh", unit="it",
+                       mininterval=1.0)
+
+            def on_tick(sample):
+                try:
+                    t = from_wire(Tick, sample.payload.to_bytes())
+                except WireError:
+                    return
+                if t.phase == "filtered" and t.sender == "world":
+                    ticks.append(t.iteration)
+                    bar.update(max(0, t.iteration - bar.n))
+
+            tick_sub = session.declare_subscriber(keys.tick(run), on_tick)
+        env = child_env()
+
+        def start(name: str, cmd: list[str]):
+            f = open(out / "logs" / f"{name}.log", "w")
+            logs.append(f)
+            procs[name] = subprocess.Popen(cmd, env=env, stdout=f, stderr=subprocess.STDOUT,
+                                           stdin=subprocess.DEVNULL)
+
+        start("world", service_cmd("world", "--run", run, "--scenario", str(scen_file), "--sharing", sharing,
+                                   "--out", str(out), "--deadline", str(deadline_s), "--checkpoint-every",
+                                   str(checkpoint_every), "--connect", endpoint, "--fresh",
+                                   *([] if plots else ["--no-plots"])))
+        for v in sc.vessels:
+            start(f"agent-{v.id}", service_cmd("agent", "--run", run, "--vessel", v.id, "--workers", workers,
+                                               "--connect", endpoint))
+        world = procs["world"]
+        while world.poll() is None:
+            time.sleep(0.1)
+            dead = [n for n, p in procs.items() if n != "world" and p.poll() not in (None, 0, 130)]
+            if dead and not getattr(run_distributed, "_warned", False):
+                print(f"warning: {', '.join(dead)} exited; those vessels coast", file=sys.stderr)
+                run_distributed._warned = True
+        if world.returncode != 0:
+            tail = (out / "logs" / "world.log").read_text()[-3000:]
+            raise RuntimeError(f"the world service exited with {world.returncode}:\n{tail}")
+        return json.loads((out / "summary.json").read_text())
+    finally:
+        try:
+            session.put(keys.stop(run), to_wire(StopMsg(run=run, sender="launcher", iteration=0, reason="launcher")))
+        except Exception:  # noqa: BLE001 - best effort during shutdown
+            pass
+        for p in procs.values():
+            stop_process(p, grace_s=5.0)
+        if bar is not None:
+            bar.close()
+            tick_sub.undeclare()
+        session.close()
+        for f in logs:
+            f.close()
+        tmp.cleanup()

@@ -1,0 +1,155 @@
+"""``orgsearch services router|world|agent|worker``: the long-running processes, each on
+its own, with the Zenoh flags of :mod:`services.zconfig`. Every option has an
+``ORGSEARCH_*`` environment default (:data:`ENV`), which is how compose.yaml configures
+them. SIGINT and SIGTERM end a service cleanly (session closed, token withdrawn)."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import signal
+import sys
+
+from services.zconfig import ENV_ZENOH, add_zenoh_args, config_from_args
+
+__all__ = ["add_subcommands", "ENV"]
+
+#: environment variable -> (service, flag); the Zenoh ones apply to every service
+ENV = {
+    "ORGSEARCH_RUN": ("world agent", "--run"),
+    "ORGSEARCH_SCENARIO": ("world", "--scenario"),
+    "ORGSEARCH_AGENTS": ("world", "--agents"),
+    "ORGSEARCH_SHARING": ("world", "--sharing"),
+    "ORGSEARCH_OUT": ("world", "--out"),
+    "ORGSEARCH_SEED": ("world", "--seed"),
+    "ORGSEARCH_ITERATIONS": ("world", "--iterations"),
+    "ORGSEARCH_DEADLINE": ("world", "--deadline"),
+    "ORGSEARCH_CHECKPOINT_EVERY": ("world", "--checkpoint-every"),
+    "ORGSEARCH_VESSEL": ("agent", "--vessel"),
+    "ORGSEARCH_WORKERS": ("agent", "--workers"),
+    **{k: ("router world agent", v) for k, v in ENV_ZENOH.items()},
+}
+
+
+def _env(name: str, default=None, cast=str):
+    v = os.environ.get(name)
+    return cast(v) if v not in (None, "") else default
+
+
+def _setup(args) -> None:
+    logging.basicConfig(level=getattr(logging, args.log_level.upper()), stream=sys.stderr,
+                        format="%(asctime)s %(name)s %(levelname)s %(message)s")
+
+    def term(signum, frame):
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    signal.signal(signal.SIGTERM, term)
+
+
+def cmd_router(args) -> int:
+    from services.router import serve
+
+    _setup(args)
+    if not args.listen and not os.environ.get("ORGSEARCH_LISTEN"):
+        args.listen = ["tcp/127.0.0.1:7447"]
+    return serve(config_from_args(args))
+
+
+def cmd_world(args) -> int:
+    import zenoh
+
+    from services.world_service import WorldService
+    from world.fleet import with_vessels
+    from world.scenarios import load_scenario
+
+    _setup(args)
+    for name in ("run", "scenario", "out"):
+        if not getattr(args, name):
+            print(f"error: services world needs --{name} (or ORGSEARCH_{name.upper()})", file=sys.stderr)
+            return 2
+    sc = load_scenario(args.scenario)
+    if args.agents:
+        sc = with_vessels(sc, args.agents)
+    if args.seed is not None:
+        sc.run.seed = args.seed
+    if args.iterations is not None:
+        sc.run.iterations = args.iterations
+    try:
+        with zenoh.open(config_from_args(args)) as session:
+            svc = WorldService(session, args.run, sc, args.out, sharing=args.sharing, deadline_s=args.deadline,
+                               checkpoint_every=args.checkpoint_every, start_timeout_s=args.start_timeout,
+                               plots=not args.no_plots, fresh=args.fresh)
+            s = svc.run()
+        logging.getLogger("orgsearch.world").info("run %s done: mean P_ND %.4f -> %.4f", args.run,
+                                                  s["mean_p_initial"], s["mean_p_final"])
+        return 0
+    except KeyboardInterrupt:
+        logging.getLogger("orgsearch.world").info("interrupted; the checkpoint stays for a restart")
+        return 130
+
+
+def cmd_agent(args) -> int:
+    import zenoh
+
+    from services.agent_service import AgentService
+
+    _setup(args)
+    if not args.run or not args.vessel:
+        print("error: services agent needs --run and --vessel (or ORGSEARCH_RUN, ORGSEARCH_VESSEL)",
+              file=sys.stderr)
+        return 2
+    try:
+        with zenoh.open(config_from_args(args)) as session:
+            return AgentService(session, args.run, args.vessel, workers=args.workers,
+                                start_timeout_s=args.start_timeout).run()
+    except KeyboardInterrupt:
+        return 130
+
+
+def cmd_worker(args) -> int:
+    from services.worker import main
+
+    return main()
+
+
+def add_subcommands(sub) -> None:
+    p = sub.add_parser("services", help="run one service: router, world, agent or speculation worker")
+    ss = p.add_subparsers(dest="service", required=True)
+
+    r = ss.add_parser("router", help="a Zenoh router (default listen tcp/127.0.0.1:7447)")
+    add_zenoh_args(r, default_mode="router")
+    r.set_defaults(func=cmd_router)
+
+    w = ss.add_parser("world", help="the world service: grid, P_ND map, clock, run folder")
+    w.add_argument("--run", default=_env("ORGSEARCH_RUN"), help="run id (the key space org/<run>/...)")
+    w.add_argument("--scenario", default=_env("ORGSEARCH_SCENARIO"), help="a shipped scenario name or a file")
+    w.add_argument("--agents", type=int, default=_env("ORGSEARCH_AGENTS", None, int), help="number of vessels")
+    w.add_argument("--sharing", choices=["none", "map", "map+rules"], default=_env("ORGSEARCH_SHARING", "map"))
+    w.add_argument("--out", default=_env("ORGSEARCH_OUT"), help="the run folder")
+    w.add_argument("--seed", type=int, default=_env("ORGSEARCH_SEED", None, int))
+    w.add_argument("--iterations", type=int, default=_env("ORGSEARCH_ITERATIONS", None, int))
+    w.add_argument("--deadline", type=float, default=_env("ORGSEARCH_DEADLINE", 60.0, float),
+                   help="seconds a live vessel is waited for in each phase (default 60)")
+    w.add_argument("--checkpoint-every", type=int, default=_env("ORGSEARCH_CHECKPOINT_EVERY", 10, int))
+    w.add_argument("--start-timeout", type=float, default=120.0, help="seconds to wait for every vessel to join")
+    w.add_argument("--no-plots", action="store_true")
+    w.add_argument("--fresh", action="store_true", help="ignore a checkpoint of this run in --out")
+    add_zenoh_args(w)
+    w.set_defaults(func=cmd_world)
+
+    a = ss.add_parser("agent", help="one vessel's ORG agent")
+    a.add_argument("--run", default=_env("ORGSEARCH_RUN"))
+    a.add_argument("--vessel", default=_env("ORGSEARCH_VESSEL"))
+    a.add_argument("--workers", choices=["fork", "spawn", "inproc"], default=_env("ORGSEARCH_WORKERS", "fork"),
+                   help="speculation workers: forked from a fork server (default), new interpreters, or none")
+    a.add_argument("--start-timeout", type=float, default=300.0, help="seconds to wait for the world service")
+    add_zenoh_args(a)
+    a.set_defaults(func=cmd_agent)
+
+    k = ss.add_parser("worker", help="one speculation alternate: msgpack job on stdin, result on stdout")
+    k.set_defaults(func=cmd_worker)
+
+    for q in (r, w, a, k):
+        q.add_argument("--log-level", default=os.environ.get("ORGSEARCH_LOG_LEVEL", "info"),
+                       choices=["debug", "info", "warning", "error"])

@@ -1,0 +1,487 @@
+"""The world service: the grid, the sonar model, the P_ND maps, every vessel's physical
+state and the lockstep clock (SPEC section 10).
+
+One iteration, in exactly the order of :func:`services.runloop.run_local`:
+
+1. ``stimuli``: publish each live vessel's stimuli (with its stored ORG state when the
+   agent has to reload it: after this service resumed from a checkpoint, or when a
+   restarted agent rejoins) and wait for every live vessel's move, up to the deadline;
+   a vessel whose liveliness token is gone coasts at once, a late one when the deadline
+   passes (both recorded);
+2. record the speculation log entries in vessel order; ``World.step`` with all moves;
+3. ``filtered``: publish each vessel's filtered state and wait for what it learned (its
+   rule-base events, for ``map+rules`` its fresh rules, and on checkpoint iterations its
+   ORG state on the knowledge key);
+4. ``rules`` (``map+rules``, only when some vessel learned a rule to share): relay the
+   other vessels' fresh rules to each vessel in ``share_rules`` order and wait again;
+5. record the iteration (``Recorder.rule_events`` per vessel, ``Recorder.iteration``) and
+   every ``checkpoint_every`` iterations write ``checkpoint.msgpack`` (atomic rename):
+   the world, the recorder's state and every ORG's state. A world service started on
+   the same run folder and run id continues from it.
+
+Every message on a vessel key is checked before it can touch anything: msgpack
+(``codec``), the key's model (``schema``), the run id (``wrong-run``), the sender being
+the key's vessel (``spoofed``), a vessel of the scenario (``unknown-vessel``), the
+current iteration and phase (``stale``), one answer per vessel and phase
+(``duplicate``), and for moves the physics (``impossible``: non-finite numbers, a speed
+above ten steps per iteration, a sonar depth outside the volume). A rejected message is
+logged, published on the events key and written to events.jsonl; nothing else changes.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import queue
+import time
+from pathlib import Path
+
+import numpy as np
+
+from schemas import keys
+from schemas.codec import decode, encode
+from schemas.messages import (EventMsg, FilteredMsg, KnowledgeMsg, LearnedMsg, MoveMsg, RulesMsg, ScenarioReply,
+                              SharedRule, SnapshotReply, StimuliMsg, StopMsg, Tick, WireError, from_wire, to_wire)
+from services.recording import Recorder
+from world.physics import InvalidMove
+from world.sonar import build_sonar
+from world.world import World, WorldSnapshot
+
+__all__ = ["WorldService", "CHECKPOINT", "load_checkpoint"]
+
+log = logging.getLogger("orgsearch.world")
+
+CHECKPOINT = "checkpoint.msgpack"
+#: the world's answers: leaf -> model
+_INBOUND = {"move": MoveMsg, "learned": LearnedMsg, "knowledge": KnowledgeMsg}
+
+
+class Rejected(Exception):
+    def __init__(self, reason: str, detail: str):
+        super().__init__(f"{reason}: {detail}")
+        self.reason, self.detail = reason, detail
+
+
+def load_checkpoint(out_dir, run: str) -> dict | None:
+    p = Path(out_dir) / CHECKPOINT
+    if not p.exists():
+        return None
+    ck = decode(p.read_bytes())
+    return ck if ck.get("run") == run else None
+
+
+class WorldService:
+    def __init__(self, session, run: str, scenario, out_dir, sharing: str = "map", deadline_s: float = 60.0,
+                 checkpoint_every: int = 10, start_timeout_s: float = 120.0, plots: bool = True, fresh: bool = False):
+        self.z = session
+        self.run_id = run
+        self.sc = scenario
+        self.out = Path(out_dir)
+        self.sharing = sharing
+        self.deadline_s = float(deadline_s)
+        self.checkpoint_every = int(checkpoint_every)
+        self.start_timeout_s = float(start_timeout_s)
+        self.plots = plots
+        self.n_iter = scenario.run.iterations
+        self.q: queue.Queue = queue.Queue()
+        self.table = build_sonar(scenario)
+        self.world = World(scenario, self.table, sharing=sharing)
+        self.world.reset(scenario.run.seed)
+        self.ids = list(self.world.vessel_ids)
+        self.live: set[str] = set()
+        self.seen: set[str] = set()
+        self.unsynced: set[str] = set()
+        self.stored: dict[str, dict] = {}  # vessel -> Org.to_state() last received
+        self.wall_before = 0.0
+        self.timing = {"messaging_s": 0.0, "speculation_s": 0.0, "world_compute_s": 0.0, "agent_compute_s": 0.0,
+                       "rounds": 0, "rejected": 0}
+        self.out.mkdir(parents=True, exist_ok=True)
+        ck = None if fresh else load_checkpoint(self.out, run)
+        if ck is not None:
+            self._resume(ck)
+        else:
+            self.rec = Recorder(scenario, self.world, self.out, planner="org", sharing=sharing)
+        self._phase: tuple[str, int] | None = None
+        self._snap = b""
+        self._snap_iteration = -1
+        sd = scenario.model_dump(mode="json")
+        self._scenario_reply = to_wire(ScenarioReply(run=run, sender="world", iteration=self.world.iteration,
+                                                     scenario=sd, sharing=sharing, seed=scenario.run.seed,
+                                                     iterations=self.n_iter, vessels=self.ids,
+                                                     checkpoint_every=self.checkpoint_every))
+
+    # -- zenoh plumbing ----------------------------------------------------------------
+    def _declare(self):
+        z, run = self.z, self.run_id
+        decl = []
+        for leaf in _INBOUND:
+            decl.append(z.declare_subscriber(
+                keys.all_vessels(run, leaf),
+                lambda s: self.q.put(("msg", str(s.key_expr), s.payload.to_bytes()))))
+        decl.append(z.liveliness().declare_subscriber(
+            keys.all_vessels(run, "alive"), lambda s: self.q.put(("live", str(s.key_expr), s.kind)), history=True))
+        decl.append(z.declare_subscriber(keys.stop(run), lambda s: self.q.put(("stop", str(s.key_expr),
+                                                                                 s.payload.to_bytes()))))
+        decl.append(z.declare_queryable(keys.snapshot(run), self._on_snapshot_query))
+        decl.append(z.declare_queryable(keys.scenario(run), lambda q: q.reply(keys.scenario(run),
+                                                                              self._scenario_reply)))
+        return decl
+
+    def _on_snapshot_query(self, query):
+        want = query.parameters.get("iteration")
+        snap, it = self._snap, self._snap_iteration
+        if want is not None and str(want) != str(it):
+            query.reply_err(f"the world is at iteration {it}, not {want}".encode())
+        else:
+            query.reply(keys.snapshot(self.run_id), snap)
+
+    def _set_snapshot(self):
+        s = self.world.snapshot()
+        self._snap = to_wire(SnapshotReply(run=self.run_id, sender="world", iteration=s.iteration,
+                                           snapshot=s.to_dict()))
+        self._snap_iteration = s.iteration
+
+    def _put(self, key: str, msg) -> None:
+        self.z.put(key, to_wire(msg))
+
+    def _event(self, event: str, vessel=None, key=None, reason=None, **detail) -> None:
+        it = self.world.iteration
+        row = {"iteration": it, "event": event}
+        for k, v in (("vessel", vessel), ("key", key), ("reason", reason)):
+            if v is not None:
+                row[k] = v
+        if detail:
+            row["detail"] = detail
+        self.rec.event(row)
+        self._put(keys.events(self.run_id), EventMsg(run=self.run_id, sender="world", iteration=it, event=event,
+                                                     vessel=vessel, key=key, reason=reason, detail=detail))
+
+    def _tick(self, phase: str, live) -> None:
+        self._put(keys.tick(self.run_id), Tick(run=self.run_id, sender="world", iteration=self.world.iteration,
+                                               phase=phase, live=list(live), deadline_s=self.deadline_s))
+
+    # -- liveliness --------------------------------------------------------------------
+    def _on_live(self, key: str, kind) -> str | None:
+        parsed = keys.parse_vessel_key(key)
+        if parsed is None or parsed[0] != self.run_id or parsed[1] not in self.ids:
+            return None
+        vid = parsed[1]
+        import zenoh
+
+        if kind == zenoh.SampleKind.PUT:
+            if vid not in self.live:
+                self.live.add(vid)
+                if vid in self.seen:
+                    self.unsynced.add(vid)
+                    self._event("vessel_rejoined", vessel=vid)
+                    log.info("vessel %s rejoined at iteration %d", vid, self.world.iteration)
+                self.seen.add(vid)
+        elif vid in self.live:
+            self.live.discard(vid)
+            self._event("vessel_gone", vessel=vid)
+            log.warning("vessel %s gone at iteration %d: it coasts", vid, self.world.iteration)
+        return vid
+
+    # -- validation --------------------------------------------------------------------
+    def _validate(self, key: str, payload: bytes):
+        """(leaf, vessel, message) of an acceptable answer, else raise Rejected."""
+        parsed = keys.parse_vessel_key(key)
+        if parsed is None or parsed[2] not in _INBOUND:
+            raise Rejected("unexpected-key", key)
+        run, vid, leaf = parsed
+        try:
+            msg = from_wire(_INBOUND[leaf], payload)
+        except WireError as e:
+            raise Rejected(e.kind, str(e)) from None
+        if msg.run != self.run_id or run != self.run_id:
+            raise Rejected("wrong-run", f"run {msg.run!r}, this is {self.run_id!r}")
+        if vid not in self.ids:
+            raise Rejected("unknown-vessel", f"no vessel {vid!r} in this run")
+        if msg.sender != vid:
+            raise Rejected("spoofed", f"sender {msg.sender!r} on the key of vessel {vid!r}")
+        phase = self._phase
+        expected_leaves = {"stimuli": ("move",), "filtered": ("learned", "knowledge"),
+                           "rules": ("learned", "knowledge")}.get(phase[0], ()) if phase else ()
+        if phase is None or msg.iteration != phase[1] or leaf not in expected_leaves:
+            raise Rejected("stale", f"{leaf} for iteration {msg.iteration}; the world waits for "
+                                    f"{'/'.join(expected_leaves) or 'nothing'} of iteration "
+                                    f"{phase[1] if phase else '-'}")
+        if leaf == "learned" and msg.phase != phase[0]:
+            raise Rejected("stale", f"learned for phase {msg.phase}, the world is in phase {phase[0]}")
+        if leaf == "move":
+            self._check_move(msg)
+        elif leaf == "knowledge":
+            self._check_state(vid, msg.state)
+        elif leaf == "learned":
+            from org_agent.memory import _mo_from_state
+
+            try:
+                for r in msg.fresh_rules:
+                    _mo_from_state(r)
+            except (KeyError, TypeError, ValueError) as e:
+                raise Rejected("schema", f"fresh rule: {type(e).__name__}: {e}") from None
+        return leaf, vid, msg
+
+    def _check_move(self, msg: MoveMsg) -> None:
+        mv = msg.to_move()
+        try:
+            mv.validate()
+        except InvalidMove as e:
+            raise Rejected("impossible", str(e)) from None
+        step = self.sc.physics.step_m
+        speed = math.hypot(*mv.velocity)
+        if speed > 10.0 * step:
+            raise Rejected("impossible", f"requested {speed:.1f} m per iteration, the vessel makes {step:.1f}")
+        if not 0.0 <= mv.sonar_depth_m <= self.sc.grid.size_m[2]:
+            raise Rejected("impossible", f"sonar depth {mv.sonar_depth_m} m outside the volume")
+        if not 1 <= mv.attention <= 10000:
+            raise Rejected("impossible", f"attention width {mv.attention}")
+        w = msg.decision.winners
+        if w.size and (w.min() < 0 or w.max() >= self.world.grid.n):
+            raise Rejected("schema", "decision winners are not cells of the grid")
+
+    def _check_state(self, vid: str, state: dict) -> None:
+        from org_agent.factory import org_from_state
+
+        if state.get("vessel_id") != vid:
+            raise Rejected("spoofed", f"ORG state of vessel {state.get('vessel_id')!r} on the key of {vid!r}")
+        try:
+            org_from_state(self.sc, self.world, state)
+        except (KeyError, TypeError, ValueError, IndexError) as e:
+            raise Rejected("schema", f"ORG state: {type(e).__name__}: {e}") from None
+
+    def _reject(self, key: str, r: Rejected) -> None:
+        self.timing["rejected"] += 1
+        parsed = keys.parse_vessel_key(key)
+        log.warning("rejected %s: %s: %s", key, r.reason, r.detail)
+        self._event("rejected", vessel=parsed[1] if parsed else None, key=key, reason=r.reason, detail=r.detail)
+
+    # -- one phase ---------------------------------------------------------------------
+    def _collect(self, phase: str, targets: list[str], leaves: tuple[str, ...]) -> dict:
+        """Wait until every target vessel still live has sent each of ``leaves`` for
+        this phase, or the deadline; returns {(leaf, vessel): message}."""
+        self._phase = (phase, self.world.iteration)
+        got: dict = {}
+        end = time.monotonic() + self.deadline_s
+        waiting = {(leaf, v) for v in targets for leaf in leaves}
+        try:
+            while waiting:
+                left = end - time.monotonic()
+                if left <= 0:
+                    break
+                try:
+                    item = self.q.get(timeout=min(left, 0.5))
+                except queue.Empty:
+                    continue
+                kind, key, data = item
+                if kind == "live":
+                    vid = self._on_live(key, data)
+                    if vid is not None and vid not in self.live:
+                        waiting = {w for w in waiting if w[1] != vid}
+                    continue
+                if kind == "stop":
+                    raise KeyboardInterrupt("stop message")
+                try:
+                    leaf, vid, msg = self._validate(key, data)
+                    if (leaf, vid) in got:
+                        raise Rejected("duplicate", f"second {leaf} of vessel {vid} for iteration {msg.iteration}")
+                    if vid not in targets:
+                        raise Rejected("stale", f"vessel {vid} was not asked in this phase")
+                except Rejected as r:
+                    self._reject(key, r)
+                    continue
+                got[(leaf, vid)] = msg
+                waiting.discard((leaf, vid))
+        finally:
+            self._phase = None
+        for leaf, vid in sorted(waiting):
+            if vid in self.live:
+                self._event("late", vessel=vid, reason=f"no {leaf} within {self.deadline_s} s")
+        return got
+
+    def _drain(self) -> None:
+        """Handle what arrived between phases (liveliness, stray messages)."""
+        while True:
+            try:
+                kind, key, data = self.q.get_nowait()
+            except queue.Empty:
+                return
+            if kind == "live":
+                self._on_live(key, data)
+            elif kind == "stop":
+                raise KeyboardInterrupt("stop message")
+            else:
+                try:
+                    self._validate(key, data)
+                except Rejected as r:
+                    self._reject(key, r)
+
+    def _wait_for_vessels(self, timeout: float) -> None:
+        end = time.monotonic() + timeout
+        while set(self.ids) - self.live and time.monotonic() < end:
+            try:
+                kind, key, data = self.q.get(timeout=0.2)
+            except queue.Empty:
+                continue
+            if kind == "live":
+                self._on_live(key, data)
+            elif kind == "stop":
+                raise KeyboardInterrupt("stop message")
+        for vid in self.ids:
+            if vid not in self.live:
+                self._event("vessel_gone", vessel=vid, reason="never joined")
+                log.warning("vessel %s did not join within %.0f s: it coasts", vid, timeout)
+
+    # -- the run -----------------------------------------------------------------------
+    def run(self) -> dict:
+        t0 = self._t_run = time.perf_counter()
+        decl = self._declare()
+        try:
+            self._set_snapshot()
+            self._wait_for_vessels(self.start_timeout_s if not self.unsynced else min(self.start_timeout_s, 10.0))
+            while self.world.iteration < self.n_iter:
+                self._iteration()
+            wall = self.wall_before + (time.perf_counter() - t0)
+            return self._finish(wall)
+        finally:
+            for d in decl:
+                d.undeclare()
+
+    def _iteration(self) -> None:
+        w, run = self.world, self.run_id
+        tw = time.perf_counter()
+        self._drain()
+        i = w.iteration
+        self._set_snapshot()
+        targets = [v for v in self.ids if v in self.live]
+        self._tick("stimuli", targets)
+        for vid in targets:
+            state = self.stored.get(vid) if vid in self.unsynced else None
+            self._put(keys.stimuli(run, vid), StimuliMsg.of(run, w.sense(vid), state))
+            self.unsynced.discard(vid)
+        t_pub = time.perf_counter()
+        got = self._collect("stimuli", targets, ("move",))
+        t_got = time.perf_counter()
+        replies = {vid: got[("move", vid)] for vid in self.ids if ("move", vid) in got}
+        moves = {vid: m.to_move() for vid, m in replies.items()}
+        decisions = {vid: m.decision.to_decision(moves[vid], i) for vid, m in replies.items()}
+        events = {vid: list(m.events) for vid, m in replies.items()}
+        spec_s = [float(m.timing.get("speculation_s", 0.0)) for m in replies.values()]
+        agent_s = [float(m.timing.get("act_s", 0.0)) for m in replies.values()]
+        for vid in self.ids:
+            if vid in replies and replies[vid].speculation is not None:
+                self.rec.speculation(replies[vid].speculation)
+        coasted = {vid for vid in self.ids if vid not in moves}
+        states = w.step(moves)
+        j = w.iteration
+        want = j % self.checkpoint_every == 0 or j == self.n_iter
+        t_step = time.perf_counter()
+        # filtered -> learned
+        targets = [v for v in self.ids if v in self.live]
+        self._tick("filtered", targets)
+        for vid in targets:
+            self._put(keys.filtered(run, vid), FilteredMsg(run=run, sender="world", iteration=j,
+                                                           vessel=_vs(states[vid]), want_state=want))
+        leaves = ("learned", "knowledge") if want else ("learned",)
+        got = self._collect("filtered", targets, leaves)
+        t_learned = time.perf_counter()
+        learn_s = [float(m.timing.get("learn_s", 0.0)) for (leaf, _), m in got.items() if leaf == "learned"]
+        fresh = {}
+        for (leaf, vid), m in got.items():
+            if leaf == "learned":
+                events.setdefault(vid, []).extend(m.events)
+                fresh[vid] = m.fresh_rules
+            else:
+                self.stored[vid] = m.state
+        if self.sharing == "map+rules" and any(fresh.values()):
+            self._relay_rules(j, fresh, events, want)
+        t_rules = time.perf_counter()
+        for vid in self.ids:
+            self.rec.rule_events(vid, events.get(vid, []))
+        self.rec.iteration(j, states, moves, decisions, coasted)
+        if j % self.checkpoint_every == 0 and j < self.n_iter:
+            self._checkpoint()
+        t_end = time.perf_counter()
+        # where the wall time went: the two answer rounds are messaging plus the slowest
+        # agent's work; the rest is the world's own
+        a_max = max(agent_s, default=0.0)
+        l_max = max(learn_s, default=0.0)
+        self.timing["rounds"] += 1
+        self.timing["speculation_s"] += max(spec_s, default=0.0)
+        self.timing["agent_compute_s"] += a_max + l_max
+        self.timing["messaging_s"] += max(0.0, (t_got - t_pub) - a_max) + max(0.0, (t_learned - t_step) - l_max) \
+            + (t_rules - t_learned)
+        self.timing["world_compute_s"] += (t_pub - tw) + (t_step - t_got) + (t_end - t_rules)
+
+    def _relay_rules(self, j: int, fresh: dict, events: dict, want: bool) -> None:
+        """``map+rules``: each vessel learns the others' fresh rules (share_rules order)."""
+        run = self.run_id
+        targets = [v for v in self.ids if v in self.live]
+        self._tick("rules", targets)
+        for vid in targets:
+            rules = [SharedRule(source=o, rule=r) for o in self.ids if o != vid for r in fresh.get(o, [])]
+            self._put(keys.rules(run, vid), RulesMsg(run=run, sender="world", iteration=j, rules=rules,
+                                                     want_state=want))
+        got = self._collect("rules", targets, ("learned", "knowledge") if want else ("learned",))
+        for (leaf, vid), m in got.items():
+            if leaf == "learned":
+                events.setdefault(vid, []).extend(m.events)
+            else:
+                self.stored[vid] = m.state
+
+    # -- checkpoint and end ------------------------------------------------------------
+    def _checkpoint(self) -> None:
+        j = self.world.iteration
+        self._event("checkpoint", detail_iteration=j)
+        ck = {"run": self.run_id, "iteration": j, "world": self.world.snapshot().to_dict(),
+              "recorder": self.rec.to_state(), "stored": self.stored, "sharing": self.sharing,
+              "wall_s": self.wall_before + (time.perf_counter() - self._t_run), "timing": self.timing}
+        tmp = self.out / (CHECKPOINT + ".tmp")
+        with open(tmp, "wb") as f:
+            f.write(encode(ck))
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, self.out / CHECKPOINT)
+        log.info("checkpoint at iteration %d", j)
+
+    def _resume(self, ck: dict) -> None:
+        self.world.restore(WorldSnapshot.from_dict(ck["world"]))
+        self.rec = Recorder.resume(self.sc, self.world, self.out, ck["recorder"], planner="org",
+                                   sharing=self.sharing)
+        self.stored = dict(ck["stored"])
+        self.wall_before = float(ck["wall_s"])
+        self.timing.update(ck.get("timing", {}))
+        self.unsynced = set(self.ids)  # every agent reloads its state at the checkpoint
+        self._event("resumed", detail_iteration=int(ck["iteration"]))
+        log.info("resumed from the checkpoint at iteration %d", ck["iteration"])
+
+    def _finish(self, wall: float) -> dict:
+        from org_agent.factory import org_from_state
+
+        rulebases = {vid: org_from_state(self.sc, self.world, self.stored[vid]).rule_base()
+                     for vid in self.ids if vid in self.stored}
+        extra = {}
+        if wall > 0:
+            extra["speculation_wall_share"] = self.timing["speculation_s"] / wall
+        self._tick("done", [v for v in self.ids if v in self.live])
+        summary = self.rec.finish(wall, rulebases, extra=extra, plots=self.plots)
+        it = max(1, self.timing["rounds"])
+        t = dict(self.timing, wall_s=wall, iterations=self.world.iteration, vessels=len(self.ids),
+                 per_iteration_s=wall / it, messaging_share=self.timing["messaging_s"] / wall if wall else 0.0,
+                 speculation_share=self.timing["speculation_s"] / wall if wall else 0.0)
+        (self.out / "timing.json").write_text(_json(t))
+        self._put(keys.stop(self.run_id), StopMsg(run=self.run_id, sender="world", iteration=self.world.iteration))
+        return summary
+
+
+def _vs(st):
+    from schemas.messages import VesselStateModel
+
+    return VesselStateModel.of(st)
+
+
+def _json(d) -> str:
+    import json
+
+    return json.dumps(d, indent=1, default=lambda o: o.tolist() if isinstance(o, np.ndarray) else str(o))
