@@ -79,7 +79,7 @@ def cmd_world(args) -> int:
         with zenoh.open(config_from_args(args)) as session:
             svc = WorldService(session, args.run, sc, args.out, sharing=args.sharing, deadline_s=args.deadline,
                                checkpoint_every=args.checkpoint_every, start_timeout_s=args.start_timeout,
-                               plots=not args.no_plots, fresh=args.fresh)
+                               plots=not args.no_plots, fresh=args.fresh, pace_s=args.pace)
             s = svc.run()
         logging.getLogger("orgsearch.world").info("run %s done: mean P_ND %.4f -> %.4f", args.run,
                                                   s["mean_p_initial"], s["mean_p_final"])
@@ -133,6 +133,7 @@ def add_subcommands(sub) -> None:
                    help="seconds a live vessel is waited for in each phase (default 60)")
     w.add_argument("--checkpoint-every", type=int, default=_env("ORGSEARCH_CHECKPOINT_EVERY", 10, int))
     w.add_argument("--start-timeout", type=float, default=120.0, help="seconds to wait for every vessel to join")
+    w.add_argument("--pace", type=float, default=0.0, help="minimum seconds per iteration (demos, tests)")
     w.add_argument("--no-plots", action="store_true")
     w.add_argument("--fresh", action="store_true", help="ignore a checkpoint of this run in --out")
     add_zenoh_args(w)

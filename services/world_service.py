@@ -73,7 +73,8 @@ def load_checkpoint(out_dir, run: str) -> dict | None:
 
 class WorldService:
     def __init__(self, session, run: str, scenario, out_dir, sharing: str = "map", deadline_s: float = 60.0,
-                 checkpoint_every: int = 10, start_timeout_s: float = 120.0, plots: bool = True, fresh: bool = False):
+                 checkpoint_every: int = 10, start_timeout_s: float = 120.0, plots: bool = True, fresh: bool = False,
+                 pace_s: float = 0.0):
         self.z = session
         self.run_id = run
         self.sc = scenario
@@ -83,6 +84,7 @@ class WorldService:
         self.checkpoint_every = int(checkpoint_every)
         self.start_timeout_s = float(start_timeout_s)
         self.plots = plots
+        self.pace_s = float(pace_s)  # minimum wall time of an iteration (demos, tests)
         self.n_iter = scenario.run.iterations
         self.q: queue.Queue = queue.Queue()
         self.table = build_sonar(scenario)
@@ -375,6 +377,7 @@ class WorldService:
         coasted = {vid for vid in self.ids if vid not in moves}
         states = w.step(moves)
         j = w.iteration
+        self._set_snapshot()
         want = j % self.checkpoint_every == 0 or j == self.n_iter
         t_step = time.perf_counter()
         # filtered -> learned
@@ -403,6 +406,8 @@ class WorldService:
         if j % self.checkpoint_every == 0 and j < self.n_iter:
             self._checkpoint()
         t_end = time.perf_counter()
+        if self.pace_s > t_end - tw:
+            time.sleep(self.pace_s - (t_end - tw))
         # where the wall time went: the two answer rounds are messaging plus the slowest
         # agent's work; the rest is the world's own
         a_max = max(agent_s, default=0.0)

@@ -1,0 +1,104 @@
+"""The system over Zenoh with a real router and real processes on 127.0.0.1.
+
+Answers are known independently: the in-process run (services.runloop.run_local) of
+the same scenario and seed writes the summary a distributed run must reproduce."""
+
+import json
+import time
+
+import pytest
+
+from schemas import keys
+from schemas.messages import Tick, from_wire
+from zenoh_harness import Cluster, comparable, local_summary, scenario_file, subscribe, wait_for
+
+pytestmark = pytest.mark.service
+
+
+def _tick(data):
+    return from_wire(Tick, data)
+
+
+@pytest.mark.parametrize("agents,sharing", [(1, "map"), (3, "none")])
+def test_launcher_run_matches_the_local_run(tmp_path, agents, sharing):
+    from services.launcher import run_distributed
+
+    sc, _ = scenario_file(tmp_path, agents, 15)
+    sc_local = sc.model_copy(deep=True)
+    from services.runloop import run_local
+
+    local = run_local(sc_local, tmp_path / "local", sharing=sharing, plots=False)
+    dist = run_distributed(sc, tmp_path / "zenoh", sharing=sharing, plots=False)
+    assert comparable(dist) == comparable(local)
+    assert dist["agents"] == agents and dist["iterations"] == 15
+    for f in ("trajectory.jsonl", "rules.jsonl", "rulebase.json"):
+        assert (tmp_path / "zenoh" / f).read_text() == (tmp_path / "local" / f).read_text(), f
+
+
+def test_sigkill_of_an_agent_coasts_it_and_a_restart_rejoins(tmp_path):
+    sc, f = scenario_file(tmp_path, 3, 30)
+    out = tmp_path / "run"
+    c = Cluster(tmp_path, run="kill1")
+    try:
+        c.router()
+        s = c.session()
+        ticks = subscribe(s, keys.tick(c.run), _tick)
+        c.world(f, out, "--deadline", "30", "--pace", "0.2")
+        for v in ("v0", "v1", "v2"):
+            c.agent(v)
+        wait_for(ticks, lambda t: t[1].phase == "stimuli" and t[1].iteration >= 6, timeout=90)
+        c.kill("agent-v1")
+        t = wait_for(ticks, lambda t: t[1].phase == "stimuli" and "v1" not in t[1].live, timeout=30)
+        gone_at = t[1].iteration
+        wait_for(ticks, lambda t: t[1].phase == "stimuli" and t[1].iteration >= gone_at + 3, timeout=60)
+        c.agent("v1", name="agent-v1-restarted")
+        t = wait_for(ticks, lambda t: t[1].phase == "stimuli" and "v1" in t[1].live, timeout=60)
+        back_at = t[1].iteration
+        assert c.procs["world"].wait(timeout=120) == 0
+    finally:
+        c.close()
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["iterations"] == 30 and summary["agents"] == 3
+    events = [json.loads(l) for l in (out / "events.jsonl").read_text().splitlines()]
+    gone = [e for e in events if e["event"] == "vessel_gone"]
+    assert [(e["vessel"]) for e in gone] == ["v1"]
+    g = gone[0]["iteration"]
+    assert g <= gone_at
+    rejoined = [e for e in events if e["event"] == "vessel_rejoined"]
+    assert [e["vessel"] for e in rejoined] == ["v1"] and rejoined[0]["iteration"] <= back_at
+    r = rejoined[0]["iteration"]
+    # the vessel coasted in every step from the one it missed until it answered again
+    assert summary["coasted_iterations"]["v1"] == list(range(g + 1, r + 1))
+    assert summary["coasted_iterations"]["v0"] == [] and summary["coasted_iterations"]["v2"] == []
+    rows = [json.loads(l) for l in (out / "trajectory.jsonl").read_text().splitlines()]
+    v1 = {row["iteration"]: row for row in rows if row["vessel"] == "v1"}
+    assert sorted(v1) == list(range(1, 31))
+    assert all(v1[i]["coasted"] == (g < i <= r) for i in v1)
+
+
+def test_sigkill_of_the_world_and_a_restart_continue_from_the_checkpoint(tmp_path):
+    sc, f = scenario_file(tmp_path, 3, 24)
+    local = local_summary(sc, tmp_path / "local")
+    out = tmp_path / "run"
+    c = Cluster(tmp_path, run="wk1")
+    try:
+        c.router()
+        s = c.session()
+        ticks = subscribe(s, keys.tick(c.run), _tick)
+        c.world(f, out, "--checkpoint-every", "5", "--pace", "0.1")
+        for v in ("v0", "v1", "v2"):
+            c.agent(v)
+        wait_for(ticks, lambda t: t[1].phase == "filtered" and t[1].iteration >= 13, timeout=90)
+        c.kill("world")
+        time.sleep(0.5)
+        c.world(f, out, "--checkpoint-every", "5", name="world-restarted")
+        assert c.procs["world-restarted"].wait(timeout=120) == 0
+    finally:
+        c.close()
+    summary = json.loads((out / "summary.json").read_text())
+    assert comparable(summary) == comparable(local)
+    assert (out / "trajectory.jsonl").read_text() == (tmp_path / "local" / "trajectory.jsonl").read_text()
+    events = [json.loads(l) for l in (out / "events.jsonl").read_text().splitlines()]
+    resumed = [e for e in events if e["event"] == "resumed"]
+    assert len(resumed) == 1 and resumed[0]["detail"]["detail_iteration"] in (10, 15)
+    assert not [e for e in events if e["event"] in ("vessel_gone", "late")]
