@@ -58,7 +58,7 @@ _INBOUND = {"move": MoveMsg, "learned": LearnedMsg, "knowledge": KnowledgeMsg}
 
 
 class Rejected(Exception):
-    def __init__(self, reason: str, detail: str):
+    def __init__(self, reason: str, detail: str):  # noqa: D107
         super().__init__(f"{reason}: {detail}")
         self.reason, self.detail = reason, detail
 
@@ -104,7 +104,7 @@ class WorldService:
             self._resume(ck)
         else:
             self.rec = Recorder(scenario, self.world, self.out, planner="org", sharing=sharing)
-        self._phase: tuple[str, int] | None = None
+        self._phase: tuple | None = None  # (phase, iteration, leaves awaited)
         self._snap = b""
         self._snap_iteration = -1
         sd = scenario.model_dump(mode="json")
@@ -203,8 +203,7 @@ class WorldService:
         if msg.sender != vid:
             raise Rejected("spoofed", f"sender {msg.sender!r} on the key of vessel {vid!r}")
         phase = self._phase
-        expected_leaves = {"stimuli": ("move",), "filtered": ("learned", "knowledge"),
-                           "rules": ("learned", "knowledge")}.get(phase[0], ()) if phase else ()
+        expected_leaves = phase[2] if phase else ()
         if phase is None or msg.iteration != phase[1] or leaf not in expected_leaves:
             raise Rejected("stale", f"{leaf} for iteration {msg.iteration}; the world waits for "
                                     f"{'/'.join(expected_leaves) or 'nothing'} of iteration "
@@ -263,7 +262,7 @@ class WorldService:
     def _collect(self, phase: str, targets: list[str], leaves: tuple[str, ...]) -> dict:
         """Wait until every target vessel still live has sent each of ``leaves`` for
         this phase, or the deadline; returns {(leaf, vessel): message}."""
-        self._phase = (phase, self.world.iteration)
+        self._phase = (phase, self.world.iteration, leaves)
         got: dict = {}
         end = time.monotonic() + self.deadline_s
         waiting = {(leaf, v) for v in targets for leaf in leaves}
