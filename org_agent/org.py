@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from org_agent.action import attention_change, dist_effect_to_velocity
+from org_agent.action import attention_change, dist_effect_to_velocity, separation_velocity
 from org_agent.decision import constraint_rule, internal_longterm, self_reflect
 from org_agent.longterm import goal_from_stimulus, longterm_reaction, static_goal
 from org_agent.memory import Core
@@ -137,6 +137,12 @@ class Org:
             v = v_rt
         else:
             v = v_lt if v_lt is not None else self.v_prev.copy()
+
+        # optional separation instinct: other vessels sensed as stimuli push the ORG away
+        if self.spec.separation:
+            v_sep = separation_velocity(space, org_xy, stim.others, self.spec.separation_range_m)
+            if v_sep is not None:
+                v = np.asarray(v, dtype=float) + v_sep
 
         # 3. decision: self-reflection
         intended = np.asarray(v, dtype=float)

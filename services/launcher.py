@@ -118,13 +118,14 @@ def run_distributed(scenario, out_dir, seed: int | None = None, iterations: int 
         for v in sc.vessels:
             start(f"agent-{v.id}", service_cmd("agent", "--run", run, "--vessel", v.id, "--workers", workers,
                                                "--connect", endpoint))
-        world = procs["world"]
+        world, warned = procs["world"], set()
         while world.poll() is None:
             time.sleep(0.1)
-            dead = [n for n, p in procs.items() if n != "world" and p.poll() not in (None, 0, 130)]
-            if dead and not getattr(run_distributed, "_warned", False):
-                print(f"warning: {', '.join(dead)} exited; those vessels coast", file=sys.stderr)
-                run_distributed._warned = True
+            dead = {n for n, p in procs.items() if n != "world" and p.poll() not in (None, 0, 130)} - warned
+            if dead:
+                print(f"warning: {', '.join(sorted(dead))} exited; those vessels coast (see {out / 'logs'})",
+                      file=sys.stderr)
+                warned |= dead
         if world.returncode != 0:
             tail = (out / "logs" / "world.log").read_text()[-3000:]
             raise RuntimeError(f"the world service exited with {world.returncode}:\n{tail}")

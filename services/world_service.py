@@ -437,7 +437,7 @@ class WorldService:
     # -- checkpoint and end ------------------------------------------------------------
     def _checkpoint(self) -> None:
         j = self.world.iteration
-        self._event("checkpoint", detail_iteration=j)
+        self._event("checkpoint")
         ck = {"run": self.run_id, "iteration": j, "world": self.world.snapshot().to_dict(),
               "recorder": self.rec.to_state(), "stored": self.stored, "sharing": self.sharing,
               "wall_s": self.wall_before + (time.perf_counter() - self._t_run), "timing": self.timing}
@@ -457,7 +457,7 @@ class WorldService:
         self.wall_before = float(ck["wall_s"])
         self.timing.update(ck.get("timing", {}))
         self.unsynced = set(self.ids)  # every agent reloads its state at the checkpoint
-        self._event("resumed", detail_iteration=int(ck["iteration"]))
+        self._event("resumed")
         log.info("resumed from the checkpoint at iteration %d", ck["iteration"])
 
     def _finish(self, wall: float) -> dict:

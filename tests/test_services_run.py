@@ -100,5 +100,5 @@ def test_sigkill_of_the_world_and_a_restart_continue_from_the_checkpoint(tmp_pat
     assert (out / "trajectory.jsonl").read_text() == (tmp_path / "local" / "trajectory.jsonl").read_text()
     events = [json.loads(l) for l in (out / "events.jsonl").read_text().splitlines()]
     resumed = [e for e in events if e["event"] == "resumed"]
-    assert len(resumed) == 1 and resumed[0]["detail"]["detail_iteration"] in (10, 15)
+    assert len(resumed) == 1 and resumed[0]["iteration"] in (10, 15)
     assert not [e for e in events if e["event"] in ("vessel_gone", "late")]
