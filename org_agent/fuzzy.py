@@ -44,54 +44,67 @@ def membership(space: PropertySpace, u_vals, u_active, u_type: int, v_vals, v_ac
                variant: str = "text") -> np.ndarray:
     """(S, J) membership of S inputs to J cluster conditions.
 
-    u_vals (S, C), u_active (S, P) or (P,), v_vals (J, C), v_active (J, P), v_type (J,).
+    u_vals (S, C), u_active (P,) for a uniform batch or (S, P), v_vals (J, C),
+    v_active (J, P), v_type (J,). A non-uniform batch is evaluated per group of rows that
+    share an active set (false targets carry RxSS), each group in one go.
     """
     u_vals = np.atleast_2d(np.asarray(u_vals, dtype=float))
     S, J = u_vals.shape[0], len(v_vals)
     if J == 0 or S == 0:
         return np.zeros((S, J))
-    u_active = np.broadcast_to(np.asarray(u_active, dtype=bool), (S, u_active.shape[-1]))
+    u_active = np.asarray(u_active, dtype=bool)
+    if u_active.ndim == 2:
+        if (u_active == u_active[0]).all():
+            u_active = u_active[0]
+        else:
+            keys = u_active.astype(np.int64) @ (np.int64(1) << np.arange(u_active.shape[1], dtype=np.int64))
+            uniq, inv = np.unique(keys, return_inverse=True)
+            out = np.empty((S, J))
+            for g in range(len(uniq)):
+                rows = np.flatnonzero(inv == g)
+                out[rows] = membership(space, u_vals[rows], u_active[rows[0]], u_type, v_vals, v_active, v_type,
+                                       variant)
+            return out
     v_active = np.asarray(v_active, dtype=bool)
-    vcol = space.col_mask(v_active)  # (J, C)
-    cols = np.flatnonzero(vcol.any(axis=0))
-    ucol = space.col_mask(u_active)[:, cols].astype(float)  # (S, C')
+    type_ok = np.asarray(v_type) == u_type
+    common = v_active & u_active[None, :]  # (J, P)
+    N = common.sum(axis=1).astype(float)  # (J,)
+    M = v_active.sum(axis=1).astype(float)
+    alive = type_ok & (N > 0)
+    if not alive.any():
+        return np.zeros((S, J))
+    wcol = space.col_mask(common)  # (J, C): columns compared for each cluster
+    cols = np.flatnonzero(wcol[alive].any(axis=0))
     U = u_vals[:, cols]
     V = np.asarray(v_vals, dtype=float)[:, cols]
-    W = vcol[:, cols].astype(float)  # (J, C')
+    W = wcol[:, cols] & alive[:, None]
     lo, hi = space.lo[cols], space.hi[cols]
 
-    N = u_active.astype(float) @ v_active.T.astype(float)  # (S, J) common properties
-    M = v_active.sum(axis=1).astype(float)  # (J,)
-    out_of_range = (((U > hi) | (U < lo)) * ucol) @ W.T > 0  # (S, J)
-
     if variant == "listing":
-        logc = _per_column_log(space, U, V, cols) * (ucol[:, None, :] * W[None])  # (S, J, C')
-        # per property: product of its elements -> membership per property, then mean * N/M
+        logc = _per_column_log(space, U, V, cols) * W[None].astype(float)  # (S, J, C')
         props = space.prop_of_col[cols]
         uniq = np.unique(props)
         G = (props[:, None] == uniq[None, :]).astype(float)  # (C', P')
-        mk = np.exp(logc @ G)  # (S, J, P')
-        common = (u_active[:, uniq][:, None, :] & v_active[:, uniq][None, :, :])
-        # a property out of range has membership 0
-        oor_k = ((((U > hi) | (U < lo)) * ucol)[:, None, :] * W[None]) @ G > 0
-        mk = np.where(oor_k, 0.0, mk)
-        m = (mk * common).sum(axis=2) / np.maximum(M, 1.0)[None, :]
+        mk = np.exp(logc @ G)  # (S, J, P') membership per property
+        oor = ((U > hi) | (U < lo)).astype(float)
+        mk = np.where((oor[:, None, :] * W[None]) @ G > 0, 0.0, mk)
+        m = (mk * common[:, uniq][None]).sum(axis=2) / np.maximum(M, 1.0)[None, :]
     else:
         gcols = space.mf[cols] == GAUSSIAN
         r = np.maximum(np.maximum(np.abs(hi - V), np.abs(lo - V)), _TINY)
         A = np.where(gcols, space.sigma[cols] / (r * r), 0.0) * W  # (J, C')
-        logm = -((ucol * U * U) @ A.T - 2.0 * (ucol * U) @ (A * V).T + ucol @ (A * V * V).T)
+        logm = -((U * U) @ A.T - 2.0 * U @ (A * V).T + (A * V * V).sum(axis=1)[None, :])
         if not gcols.all():
             other = ~gcols
             logc = _per_column_log(space, U[:, other], V[:, other], cols[other])
-            logm = logm + (logc * (ucol[:, other][:, None, :] * W[:, other][None])).sum(axis=2)
-        logm = np.minimum(logm, 0.0)
-        p = np.exp(-(M[None, :] - N) / np.maximum(M, 1.0)[None, :])
-        m = p * np.exp(logm)
-
-    m = np.where(out_of_range | (N == 0), 0.0, m)
-    type_ok = np.asarray(v_type) == u_type
-    return m * type_ok[None, :]
+            logm = logm + (logc * W[:, other][None].astype(float)).sum(axis=2)
+        p = np.exp(-(M - N) / np.maximum(M, 1.0))  # partial-information multiplier
+        m = p[None, :] * np.exp(np.minimum(logm, 0.0))
+        oor = (U > hi) | (U < lo)
+        bad = np.flatnonzero(oor.any(axis=0))
+        if bad.size:  # m_k = 0 for an input outside its property's range
+            m = np.where(oor[:, bad].astype(float) @ W[:, bad].T.astype(float) > 0, 0.0, m)
+    return m * alive[None, :]
 
 
 def reaction(space: PropertySpace, m, e_vals, e_active, variant: str = "text"):

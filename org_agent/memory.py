@@ -12,6 +12,9 @@ the row's clusters and T_e the row's expansion threshold:
   input with an effect, and protected clusters (instincts) never are;
 - otherwise the input merges into the best match: U <- U - U m + U_in m, for condition
   and effect, merge count + 1, iteration updated.
+Memberships are taken to clusters of the same kind: a rule (with an effect) to rules, a
+remembered stimulus (condition only) to remembered stimuli, so a goal never dissolves
+into the rule that makes it attractive (the listing merges only when both have effects).
 T_e decays on each creation or replacement: T_e <- T_e - alpha T_e exp(-1/N),
 N = max(1, clusters).
 """
@@ -147,14 +150,15 @@ class Core:
         if len(row) == 0:
             return self._create(row, mo, iteration, 0.0)
         m, _ = self.memberships(mo.condition.as_batch(), row, effect_only=False)
-        m = m[0]
+        has_effect = mo.effect is not None and bool(mo.effect.active.any())
+        cv, ca, types, ev, ea, has = row.arrays()
+        # a rule clusters with rules, a remembered stimulus with remembered stimuli
+        m = np.where(has == has_effect, m[0], 0.0)
         best = int(np.argmax(m))
         if m[best] >= row.t_e:
             return self._merge(row, best, mo, float(m[best]), iteration)
         if len(row) < row.capacity:
             return self._create(row, mo, iteration, float(m[best]))
-        cv, ca, types, ev, ea, has = row.arrays()
-        has_effect = mo.effect is not None and bool(mo.effect.active.any())
         eligible = np.array([not it.protected and (has_effect or not has[j]) for j, it in enumerate(row.items)])
         if not eligible.any():
             return self._event(row, -1, -1, "discarded", mo, iteration, float(m[best]))
@@ -181,9 +185,11 @@ class Core:
 
     def _merge(self, row: Row, j: int, mo: MemoryObject, m: float, iteration: int) -> dict:
         target = row.items[j]
-        target.condition = _merge_objects(target.condition, mo.condition, m)
+        half = self.variant == "listing"
+        target.condition = _merge_objects(target.condition, mo.condition, m, half)
         if mo.effect is not None:
-            target.effect = mo.effect.copy() if target.effect is None else _merge_objects(target.effect, mo.effect, m)
+            target.effect = mo.effect.copy() if target.effect is None else _merge_objects(target.effect, mo.effect,
+                                                                                         m, half)
         target.merge_count += 1
         target.last_iter = iteration
         row.changed()
@@ -224,13 +230,17 @@ class Core:
             self.rows[name] = row
 
 
-def _merge_objects(old: PropertyObject, new: PropertyObject, m: float) -> PropertyObject:
+def _merge_objects(old: PropertyObject, new: PropertyObject, m: float, half: bool = False) -> PropertyObject:
     """U <- U - U m + U_in m on common properties; properties only the input has are
-    adopted (mergeNodes in the listing)."""
+    adopted (mergeNodes in the listing). ``half``: the listing's mergeNodes, which takes
+    half that step."""
     out = old.copy()
     common = PropertySpace.col_mask(old.active & new.active)
     only_new = PropertySpace.col_mask(new.active & ~old.active)
-    out.values = np.where(common, old.values - old.values * m + new.values * m, out.values)
+    merged = old.values - old.values * m + new.values * m
+    if half:
+        merged = (merged + old.values) / 2.0
+    out.values = np.where(common, merged, out.values)
     out.values = np.where(only_new, new.values, out.values)
     out.active = old.active | new.active
     return out

@@ -112,6 +112,8 @@ class PropertySpace:
 
     @classmethod
     def from_scenario(cls, scenario, se_min: float, se_max: float) -> "PropertySpace":
+        """Ranges from the scenario; ``org.variant = "listing"`` gives THETA' the
+        listing's missing range (lo = hi = 0, so its membership is 0 off dead-ahead)."""
         sx, sy, sz = scenario.grid.size_m
         s = scenario.physics.step_m
         gain = scenario.sonar.directional_gain_db
@@ -127,7 +129,7 @@ class PropertySpace:
             P.DIST: [(0.0, scenario.sensing.t_virtual_m)],
             P.DDIST: [(s, s)],
             P.THETA: [(-180.0, 180.0)],
-            P.DTHETA: [(0.0, 180.0)],
+            P.DTHETA: [(0.0, 0.0)] if scenario.org.variant == "listing" else [(0.0, 180.0)],
             P.ITER: [(0.0, float(scenario.run.iterations))],
             P.DITER: [(0.0, 1.0)],
             P.RXSS: [(0.0, 1.0)],
