@@ -1,0 +1,106 @@
+"""Whole runs: determinism, the run folder, and R1-R5 of SPEC section 11."""
+
+import json
+
+import numpy as np
+import pytest
+
+from services.runloop import run_local
+from world.scenarios import load_scenario
+
+
+def _run(name, tmp_path, tag=None, **org):
+    sc = load_scenario(name)
+    for k, v in org.items():
+        setattr(sc.org, k, v)
+    return run_local(sc, tmp_path / (tag or name), plots=False)
+
+
+def _strip(s):
+    return {k: v for k, v in s.items() if k not in ("wall_s", "speculation_wall_share")}
+
+
+def test_same_seed_same_summary(tmp_path):
+    sc = load_scenario("paper-fig15")
+    a = run_local(sc, tmp_path / "a", iterations=30, plots=False)
+    b = run_local(load_scenario("paper-fig15"), tmp_path / "b", iterations=30, plots=False)
+    assert _strip(a) == _strip(b)
+    assert json.loads((tmp_path / "a" / "summary.json").read_text())["iterations"] == 30
+    assert (tmp_path / "a" / "trajectory.jsonl").read_text() == (tmp_path / "b" / "trajectory.jsonl").read_text()
+
+
+def test_run_folder_contents_and_plots(tmp_path):
+    s = run_local(load_scenario("paper-fig15"), tmp_path / "r", iterations=26)
+    run = tmp_path / "r"
+    for f in ("scenario.json", "summary.json", "trajectory.jsonl", "decisions.jsonl", "snapshots.npz",
+              "rules.jsonl", "rulebase.json", "speculation.jsonl", "events.jsonl"):
+        assert (run / f).exists(), f
+    for png in ("fig8_pnd_maps.png", "fig9_mean_pnd.png", "fig12_clusters.png", "paths.png"):
+        assert (run / "plots" / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    for key in ("scenario", "planner", "agents", "sharing", "iterations", "dt_s", "mean_p_initial", "mean_p_final",
+                "mean_p_by_iteration", "t80", "t90", "path_length_m", "mean_abs_turn_deg", "filter_corrections_m",
+                "speculations", "alternates_adopted", "wall_s"):
+        assert key in s
+    snaps = np.load(run / "snapshots.npz")
+    assert {"p_global_0", "p_global_25", "p_global_26"} <= set(snaps.files)
+    assert len(s["mean_p_by_iteration"]) == 27
+    # speculation every 5 iterations from iteration 5: 5, 10, 15, 20, 25
+    assert s["speculations"] == 5
+    rows = [json.loads(x) for x in (run / "trajectory.jsonl").read_text().splitlines()]
+    assert len(rows) == 26 and all({"position", "velocity", "heading_deg", "attention", "centroid", "intended",
+                                    "requested"} <= set(r) for r in rows)
+    # path length from the trajectory, independently of the summary code
+    pos = np.array([[1000.0 * 8, 800.0]] + [r["position"][:2] for r in rows])
+    assert s["path_length_m"]["v0"] == pytest.approx(np.hypot(*np.diff(pos, axis=0).T).sum())
+
+
+def test_r1_rapid_reduction_then_diminishing_returns(tmp_path):
+    """Fig. 8-9: the reduction is front-loaded. The seed's '> 80 % within 50 iterations'
+    is out of geometric reach at 133 m per iteration (see README), so the test asserts
+    the shape: the first 50 iterations remove more than any later 50."""
+    s = _run("paper-fig8", tmp_path)
+    p = np.asarray(s["mean_p_sensed_by_iteration"])
+    first = p[0] - p[50]
+    later = [p[i] - p[i + 50] for i in range(50, len(p) - 50, 25)]
+    assert first > 0.35 * p[0]
+    assert first > max(later)
+
+
+def test_r2_instinct_complexity_with_many_stimuli(tmp_path):
+    """Fig. 10-11 (T_virtual 14 km): an instinct that ranks by P_ND alone gives an erratic,
+    long path; instinct 3 a much shorter and smoother one."""
+    i1 = _run("paper-fig10", tmp_path, "i1", instincts=["instinct1"])
+    i3 = _run("paper-fig11", tmp_path)
+    assert i3["mean_abs_turn_deg"]["v0"] < 0.7 * i1["mean_abs_turn_deg"]["v0"]
+    assert i3["t80"] is not None and (i1["t80"] is None or i3["t80"] < i1["t80"])
+
+
+def test_r3_constraint_learning_smooths_the_path(tmp_path):
+    a, b = _run("paper-fig13", tmp_path), _run("paper-fig14", tmp_path)
+    assert b["mean_abs_turn_deg"]["v0"] < a["mean_abs_turn_deg"]["v0"]
+    assert b["filter_corrections_m"]["v0"] < a["filter_corrections_m"]["v0"]
+    # the P_ND reduction nearly the same: within 5 % of the initial value at iteration 100
+    assert abs(a["mean_p_by_iteration"][100] - b["mean_p_by_iteration"][100]) < 0.05 * a["mean_p_initial"]
+
+
+@pytest.mark.parametrize("name", ["paper-fig15", "paper-fig16"])
+def test_r4_whole_area_covered(tmp_path, name):
+    s = _run(name, tmp_path)
+    assert s["mean_p_initial"] == pytest.approx(0.7)
+    assert s["mean_p_final"] <= 0.05
+    assert s["t90"] is not None and s["t90"] <= 150
+
+
+def test_r5_memory_fills_learned_clusters_replaced_instinct_never(tmp_path):
+    _run("paper-fig15", tmp_path)
+    run = tmp_path / "paper-fig15"
+    rb = json.loads((run / "rulebase.json").read_text())["v0"]
+    rt = [c for c in rb if c["row"] == "rt"]
+    assert len(rt) == 10  # the reactive memory is full
+    events = [json.loads(x) for x in (run / "rules.jsonl").read_text().splitlines()]
+    inst = [e for e in events if e["origin"] == "instinct" and e["event"] == "created"]
+    assert len(inst) == 1
+    replaced = [e for e in events if e["event"] == "replaced" and e["row"] == "rt"]
+    assert replaced  # learned clusters get replaced
+    assert all(e["replaced_id"] != inst[0]["cluster"] for e in replaced)
+    assert rt[0]["origin"] == "instinct" and rt[0]["cluster"] == inst[0]["cluster"]

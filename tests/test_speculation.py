@@ -1,0 +1,102 @@
+"""Speculation: scores, adoption, experiments, and that the real vessel never moves."""
+
+import copy
+
+import numpy as np
+import pytest
+
+from org_agent.factory import make_org
+from org_agent.properties import INTERNAL, REACTIVE, P
+from org_agent.speculation import Experiment, SpecJob, SpecResult, make_experiments, run_alternate, speculate
+from world.scenarios import load_scenario
+from world.world import World
+
+
+@pytest.fixture
+def setup():
+    sc = load_scenario("paper-fig15")
+    w = World(sc)
+    org = make_org(sc, w, "v0")
+    for _ in range(5):
+        d = org.decide(w.sense("v0"))
+        org.observe(w.step({"v0": d.move})["v0"])
+    return sc, w, org
+
+
+def test_score_is_the_total_reduction_over_n_steps(setup):
+    sc, w, org = setup
+    snap = w.snapshot()
+    job = SpecJob(org.to_state(), snap, Experiment("none"), 3, "v0", "map")
+    res = run_alternate(job, sc, w.table)
+    # the same three steps by hand on a copy of the world and of the ORG
+    w2 = World(sc, w.table)
+    w2.restore(snap)
+    o2 = make_org(sc, w2, "v0")
+    o2.load_state(copy.deepcopy(org.to_state()))
+    p0 = w2.p_global.copy()
+    for _ in range(3):
+        d = o2.decide(w2.sense("v0"))
+        o2.observe(w2.step({"v0": d.move})["v0"])
+    assert res.score == pytest.approx(float((p0 - w2.p_global).sum()), rel=1e-12)
+    assert res.score > 0
+
+
+def test_speculation_never_moves_the_real_vessel(setup):
+    sc, w, org = setup
+    before = (w.p_global.copy(), dict(w.vessels), w.iteration)
+    runner = lambda jobs: [run_alternate(j, sc, w.table) for j in jobs]  # noqa: E731
+    entry = speculate(org, w.snapshot(), "map", runner)
+    assert len(entry["scores"]) == 1 + len(entry["experiments"])
+    np.testing.assert_array_equal(w.p_global, before[0])
+    assert w.vessels == before[1] and w.iteration == before[2]
+
+
+def _fixed_runner(scores, org):
+    def run(jobs):
+        out = []
+        for j, s in zip(jobs, scores):
+            k = copy.deepcopy(org.knowledge())
+            k["num_objects"] = 3 if j.experiment.kind == "param" else k["num_objects"]
+            out.append(SpecResult(s, k, j.experiment))
+        return out
+
+    return run
+
+
+def test_adopts_only_a_better_alternate(setup):
+    sc, w, org = setup
+    n0 = org.num_objects
+    entry = speculate(org, w.snapshot(), "map", _fixed_runner([5.0, 1.0, 2.0], org))
+    assert entry["adopted"] is None and org.num_objects == n0 and org.alternates_adopted == 0
+    exps = make_experiments(org, 10)
+    assert [e.kind for e in exps] == ["param", "rule"]
+
+
+def test_adopting_a_parameter_learns_an_internal_rule(setup):
+    sc, w, org = setup
+    entry = speculate(org, w.snapshot(), "map", _fixed_runner([1.0, 5.0, 2.0], org))
+    assert entry["adopted"] == 1 and org.alternates_adopted == 1
+    value = entry["experiments"][0]["value"]
+    assert org.num_objects == int(value)
+    rules = [mo for mo in org.core.rows["rt"].items if mo.condition.type == INTERNAL | REACTIVE
+             and mo.condition.has(P.NUM_OBJECTS)]
+    assert rules and rules[-1].effect.get(P.DPROB) == pytest.approx(-0.25)
+
+
+def test_experiments_are_new_and_seeded(setup):
+    sc, w, org = setup
+    a = make_experiments(copy.deepcopy(org), 20)
+    b = make_experiments(copy.deepcopy(org), 20)
+    assert [e.to_dict() for e in a] == [e.to_dict() for e in b]
+    param = [e for e in a if e.kind == "param"][0]
+    assert 1 <= param.value <= 15 and param.value != org.num_objects
+    org2 = copy.deepcopy(org)
+    org2.tried_params = [v for v in range(1, 16) if v != org2.num_objects]
+    assert [e.kind for e in make_experiments(org2, 20)] == ["rule"]  # every value tried
+    rule = [e for e in a if e.kind == "rule"][0]
+    from org_agent.memory import _mo_from_state
+
+    mo = _mo_from_state(rule.rule)
+    assert len(mo.condition.props()) == 2 and -1 <= mo.effect.get(P.DDIST) <= 1
+    known = org.core.react(mo.condition.as_batch()).indicator
+    assert known.size == 0 or known[0] < org.core.rows["rt"].t_e
