@@ -81,6 +81,7 @@ class Org:
         self.pending: tuple | None = None
         self.speculations = 0
         self.alternates_adopted = 0
+        self.shared_ids: list[int] = []  # rules already offered to other vessels (map+rules)
 
     # -- one iteration -----------------------------------------------------------------
     def state_object(self, vessel: VesselState) -> PropertyObject:
@@ -173,11 +174,40 @@ class Org:
             return None
         return self.core.learn(mo, filtered.iteration)
 
+    # -- sharing (map+rules) -----------------------------------------------------------
+    def fresh_rules(self) -> list[dict]:
+        """Rules for external stimuli this ORG found by speculation and has not shared
+        yet, in memory order; marks them shared. Constraint rules stay the vessel's own."""
+        from org_agent.memory import _mo_to_state
+
+        row = self.core.rows["rt"]
+        out = []
+        for cid, mo in zip(row.ids, row.items):
+            if mo.origin == "speculation" and mo.effect is not None and mo.condition.type == EXTERNAL | REACTIVE \
+                    and cid not in self.shared_ids:
+                self.shared_ids.append(cid)
+                out.append(_mo_to_state(mo))
+        return out
+
+    def learn_shared(self, rules: list[dict], sender: str, iteration: int) -> list[dict]:
+        """LEARN rules another vessel shared; returns the core's events."""
+        from org_agent.memory import _mo_from_state
+
+        events = []
+        for st in rules:
+            mo = _mo_from_state(st)
+            mo.origin, mo.label, mo.merge_count, mo.protected = "shared", f"shared by {sender}", 0, False
+            ev = self.core.learn(mo, iteration)
+            if ev.get("cluster", -1) > 0:
+                self.shared_ids.append(ev["cluster"])  # never echoed back
+            events.append(ev)
+        return events
+
     # -- knowledge and state -----------------------------------------------------------
     def knowledge(self) -> dict:
         """What speculation may hand over: memory and parameters, not the vessel's state."""
         return {"core": self.core.to_state(), "num_objects": self.num_objects,
-                "tried_params": list(self.tried_params)}
+                "tried_params": list(self.tried_params), "shared_ids": list(self.shared_ids)}
 
     def adopt(self, knowledge: dict) -> None:
         history = self.core.history
@@ -185,6 +215,7 @@ class Org:
         self.core.history = history
         self.num_objects = int(knowledge["num_objects"])
         self.tried_params = [int(v) for v in knowledge["tried_params"]]
+        self.shared_ids = [int(v) for v in knowledge.get("shared_ids", [])]
 
     def to_state(self) -> dict:
         return {"knowledge": self.knowledge(), "prob": self.prob, "dprob": self.dprob,

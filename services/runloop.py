@@ -45,26 +45,14 @@ def pool_runner(scenario, pool: ProcessPoolExecutor):
 
 
 def share_rules(agents: dict, iteration: int) -> None:
-    """``map+rules``: every ORG learns the rules the others learned this iteration
-    (speculation rules and adopted parameters; constraint rules are the vessel's own)."""
-    from org_agent.memory import _mo_from_state, _mo_to_state
-
-    fresh = {}
-    for vid, ag in agents.items():
-        fresh[vid] = []
-        row = ag.org.core.rows["rt"]
-        for mo in row.items:
-            if mo.origin == "speculation" and mo.last_iter == iteration and not mo.label.startswith("shared"):
-                fresh[vid].append(_mo_to_state(mo))
-    for vid, ag in agents.items():
-        for other, rules in fresh.items():
-            if other == vid:
-                continue
-            for st in rules:
-                mo = _mo_from_state(st)
-                mo.label = f"shared from {other}"
-                mo.origin = "shared"
-                ag.org.core.learn(mo, iteration)
+    """``map+rules``: after each iteration every ORG offers the rules it found by
+    speculation and not shared yet; the others LEARN them, senders and receivers in
+    vessel-id order."""
+    offers = [(vid, agents[vid].org.fresh_rules()) for vid in sorted(agents)]
+    for vid in sorted(agents):
+        for sender, rules in offers:
+            if sender != vid and rules:
+                agents[vid].org.learn_shared(rules, sender, iteration)
 
 
 def run_local(scenario, out_dir: str | Path, seed: int | None = None, iterations: int | None = None,

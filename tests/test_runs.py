@@ -104,3 +104,22 @@ def test_r5_memory_fills_learned_clusters_replaced_instinct_never(tmp_path):
     assert replaced  # learned clusters get replaced
     assert all(e["replaced_id"] != inst[0]["cluster"] for e in replaced)
     assert rt[0]["origin"] == "instinct" and rt[0]["cluster"] == inst[0]["cluster"]
+
+
+def test_three_vessels_cooperate_and_share(tmp_path):
+    from world.fleet import with_vessels
+
+    one = _run("paper-fig15", tmp_path)
+    out = {}
+    for sharing in ("none", "map", "map+rules"):
+        sc = with_vessels(load_scenario("paper-fig15"), 3)
+        out[sharing] = run_local(sc, tmp_path / sharing, iterations=60, sharing=sharing, plots=False)
+    assert out["map"]["agents"] == 3 and len(out["map"]["path_length_m"]) == 3
+    # sharing the map beats each vessel searching on its own view, and three beat one
+    assert out["map"]["mean_p_by_iteration"][40] < out["none"]["mean_p_by_iteration"][40]
+    assert out["map"]["t90"] <= 0.45 * one["t90"]
+    rules = [json.loads(x) for x in (tmp_path / "map+rules" / "rules.jsonl").read_text().splitlines()]
+    shared = [r for r in rules if r["origin"] == "shared"]
+    assert shared and {r["vessel"] for r in shared} <= {"v0", "v1", "v2"}
+    plain = [json.loads(x) for x in (tmp_path / "map" / "rules.jsonl").read_text().splitlines()]
+    assert not [r for r in plain if r["origin"] == "shared"]
