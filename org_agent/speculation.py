@@ -164,7 +164,14 @@ def speculate(org, snapshot, sharing: str, runner: Runner) -> dict:
     best = int(np.argmax(scores[1:])) + 1
     if scores[best] > scores[0]:
         win = results[best]
+        before = {name: list(row.ids) for name, row in org.core.rows.items()}
         org.adopt(win.knowledge)
+        for name, row in org.core.rows.items():
+            for slot, cid in enumerate(row.ids):
+                if slot >= len(before[name]) or before[name][slot] != cid:
+                    org.core.history.append({"iteration": iteration, "row": name, "slot": slot, "cluster": cid,
+                                             "event": "adopted", "origin": row.items[slot].origin, "m": 0.0,
+                                             "t_e": round(row.t_e, 6)})
         org.alternates_adopted += 1
         entry["adopted"] = best
         if win.experiment.kind == "param":
@@ -172,6 +179,4 @@ def speculate(org, snapshot, sharing: str, runner: Runner) -> dict:
             cond = PropertyObject(INTERNAL | REACTIVE).set(P.NUM_OBJECTS, win.experiment.value)
             eff = PropertyObject(INTERNAL | REACTIVE).set(P.DPROB, SETS["small_neg"])
             org.core.learn(MemoryObject(cond, eff, origin="speculation"), iteration)
-        org.core.history.append({"iteration": iteration, "row": "-", "slot": -1, "cluster": -1,
-                                 "event": "adopted", "origin": "speculation", "m": 0.0, "t_e": 0.0})
     return entry

@@ -96,7 +96,8 @@ def plot_run(run_dir) -> list[Path]:
     rules = [json.loads(line) for line in (run / "rules.jsonl").read_text().splitlines() if line]
     vids = summary["vessels"]
     fig, axes = plt.subplots(len(vids), 1, figsize=(8, 2.6 * len(vids) + 0.8), squeeze=False, constrained_layout=True)
-    marks = {"created": ("o", "tab:green"), "merged": (".", "tab:blue"), "replaced": ("x", "tab:red")}
+    marks = {"created": ("o", "tab:green"), "merged": (".", "tab:blue"), "replaced": ("x", "tab:red"),
+             "adopted": ("^", "tab:purple")}
     for ax, vid in zip(axes[:, 0], vids):
         rr = [r for r in rules if r["vessel"] == vid and r["row"] == "rt" and r["event"] in marks]
         for ev, (m, c) in marks.items():
@@ -107,7 +108,7 @@ def plot_run(run_dir) -> list[Path]:
         ax.set_ylabel(f"{vid}: cluster")
         ax.set_xlim(-1, summary["iterations"] + 1)
         ax.set_ylim(0.5, max([r["slot"] + 1 for r in rr] + [1]) + 0.5)
-        ax.legend(loc="upper left", fontsize=7, ncol=3)
+        ax.legend(loc="upper left", fontsize=7, ncol=4)
     axes[-1, 0].set_xlabel("iteration")
     fig.suptitle("reactive memory: cluster updates and replacements (cf. Fig. 12)")
     written.append(run / "plots" / "fig12_clusters.png")
