@@ -131,6 +131,33 @@ class SonarSpec(_Model):
     mixed_layer_variation_m: float = Field(20.0, ge=0)
     water_depth_m: float = Field(230.0, gt=0)
     water_depth_variation_m: float = Field(30.0, ge=0)
+    #: ``pe`` model water column: conservative temperature in the mixed layer and below
+    #: the thermocline (deg C), thermocline thickness, practical salinity and latitude
+    #: (for pressure), turned into sound speed with TEOS-10 (:mod:`world.sonar_env`)
+    surface_temperature_c: float = Field(16.0, ge=-2, le=40)
+    deep_temperature_c: float = Field(10.0, ge=-2, le=40)
+    thermocline_thickness_m: float = Field(80.0, gt=0)
+    salinity_psu: float = Field(35.0, ge=0, le=42)
+    latitude_deg: float = Field(36.0, ge=-90, le=90)
+    #: a measured profile [[depth m, sound speed m/s], ...] used everywhere instead of
+    #: the temperature/salinity model (then the mixed layer does not vary over the area)
+    sound_speed_profile: list[tuple[float, float]] | None = None
+    #: ``pe`` model seabed: a sediment half-space, sand by default (Jensen et al.,
+    #: *Computational Ocean Acoustics*, 2nd ed., table 1.3)
+    sediment_sound_speed_mps: float = Field(1650.0, gt=0)
+    sediment_density_gcc: float = Field(1.9, gt=0)
+    sediment_attenuation_db_per_wavelength: float = Field(0.8, ge=0)
+    #: ``pe`` reverberation: ``lambert`` reads bottom_scattering_db as Lambert's 10 log mu
+    #: (S_b = 10 log mu + 10 log sin^2 grazing), ``constant`` as S_b itself; the receive
+    #: beam's horizontal width sets the scattering area (:mod:`world.sonar_equation`)
+    bottom_scattering_law: Literal["lambert", "constant"] = "lambert"
+    beamwidth_deg: float = Field(1.0, gt=0, le=360)
+    #: ``pe`` numerics (:mod:`world.sonar_pe`): depth and range steps in wavelengths,
+    #: Pade terms, and the range step of sound-speed and bathymetry updates along a path
+    pe_dz_wavelengths: float = Field(0.2, gt=0, le=1)
+    pe_dr_wavelengths: float = Field(20.0, gt=0)
+    pe_pade_terms: int = Field(8, ge=1, le=10)
+    pe_env_step_m: float = Field(1000.0, gt=0)
     #: target strength distribution: Gaussian (mean, sigma) in dB
     ts_mean_db: float = 0.0
     ts_sigma_db: float = Field(6.0, gt=0)
@@ -143,6 +170,20 @@ class SonarSpec(_Model):
     def _gain(cls, v):
         if len(v) != 10:
             raise ValueError("the directional gain needs 10 values, for 0, 10, ..., 90 degrees")
+        return v
+
+    @field_validator("sound_speed_profile")
+    @classmethod
+    def _ssp(cls, v):
+        if v is None:
+            return v
+        if len(v) < 2:
+            raise ValueError("a sound-speed profile needs at least two [depth, speed] points")
+        z = [p[0] for p in v]
+        if z[0] < 0 or any(b <= a for a, b in zip(z, z[1:])):
+            raise ValueError("sound-speed profile depths must be non-negative and strictly increasing")
+        if any(not 1300.0 <= p[1] <= 1800.0 for p in v):
+            raise ValueError("sound speeds must lie between 1300 and 1800 m/s")
         return v
 
     @model_validator(mode="after")
