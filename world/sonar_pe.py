@@ -16,6 +16,16 @@ and put back at the cell's centre (smoothed TL, Jensen, Kuperman, Porter and Sch
 *Computational Ocean Acoustics*, 2nd ed., 2011, ch. 6). The loss to the seafloor (for
 reverberation) is the same average over the half depth step above the bottom.
 
+Wide angles: a split-step Pade step approximates the phase k0 dr (1 - cos theta) of a
+wave at angle theta; with n Pade terms the field stays accurate (< 1 dB against free-field
+spreading, NOTES-sonar.md) while that phase is below about n radians (measured with 8
+terms: 20 deg at dr = 20 lambda, 29 deg at 10 lambda, 32 deg at 8 lambda and dz = 0.1
+lambda), and steeper energy near the source is lost. Cells (and seafloor points) whose
+near edge is seen from the sonar at more than ``APERTURE_SHARE`` of that angle therefore
+take the lesser of RAM's TL and the direct path's spherical spreading plus absorption to
+the cell's centre (refraction does not bend such steep paths away). At the defaults that
+touches the first two range cells only.
+
 Numerics, in wavelengths lambda = 1500 m/s / f: dz = ``pe_dz_wavelengths`` (0.2),
 dr = ``pe_dr_wavelengths`` (20), ``pe_pade_terms`` (8) Pade terms; pyram's defaults are
 0.1 and 8. At 3.5 kHz in the default ocean the cell TL of the defaults is within about
@@ -47,7 +57,7 @@ from world.sonar_env import PathEnv, path_env
 from world.sonar_equation import bottom_reverberation_db, signal_excess_db
 
 __all__ = ["PESonar", "PEField", "PERun", "MODEL_VERSION", "cache_inputs", "compute_arrays",
-           "run_pe", "cell_tl", "pe_run_spec"]
+           "run_pe", "cell_tl", "path_tl", "table_axes", "pe_run_spec", "aperture_deg", "direct_path_tl", "steep_cap"]
 
 #: bump when the model's physics or numerics change, so old cache entries are not used
 MODEL_VERSION = "pe-1"
@@ -55,6 +65,7 @@ MODEL_VERSION = "pe-1"
 DETECTION_ONLY = frozenset({"model", "table_path", "ts_mean_db", "ts_sigma_db", "pd_cap", "pfa",
                             "directional_gain_db"})
 C_REF = 1500.0  # m/s, for the wavelength of the numerics
+APERTURE_SHARE = 0.75  # of the Pade phase limit, see the module docstring
 
 
 @dataclass(frozen=True)
@@ -139,10 +150,38 @@ def cell_tl(field: PEField, run: PERun, bottom_depth) -> tuple[np.ndarray, np.nd
     return tl, tl_b
 
 
+def aperture_deg(run: PERun) -> float:
+    """The steepest angle (deg) trusted to RAM: k0 dr (1 - cos theta) = share x Pade terms."""
+    k0dr = 2.0 * np.pi * run.frequency_hz / C_REF * run.dr
+    return float(np.degrees(np.arccos(max(-1.0, 1.0 - APERTURE_SHARE * run.pade / k0dr))))
+
+
+def direct_path_tl(r, dz, frequency_hz: float) -> np.ndarray:
+    """Spherical spreading plus Thorp absorption along the straight path (r, dz)."""
+    slant = np.hypot(r, dz)
+    return 20.0 * np.log10(np.maximum(slant, 1.0)) + thorp_db_per_km(frequency_hz) * slant / 1000.0
+
+
+def steep_cap(tl, r, dz, run: PERun, r_inner=None) -> np.ndarray:
+    """TL, capped by :func:`direct_path_tl` (at the centre ``r``, ``dz``) where the path to
+    the cell's near edge ``r_inner`` (default ``r``) is steeper than :func:`aperture_deg`."""
+    steep = np.degrees(np.arctan2(np.abs(dz), r if r_inner is None else r_inner)) > aperture_deg(run)
+    return np.where(steep, np.minimum(tl, direct_path_tl(r, dz, run.frequency_hz)), tl)
+
+
+def path_tl(env: PathEnv, source_depth_m: float, run: PERun) -> tuple[np.ndarray, np.ndarray]:
+    """A table row's TL from one RAM run: (nr, nd) to the cells, (nr,) to the seafloor,
+    cell-averaged (:func:`cell_tl`) and capped at steep angles (:func:`steep_cap`)."""
+    field = run_pe(env, source_depth_m, run)
+    tl, tl_b = cell_tl(field, run, env.bottom_depth(field.ranges))
+    r, r_in = run.cell_ranges, run.cell_ranges - run.cell_half_ranges
+    tl = steep_cap(tl, r[:, None], run.cell_depths[None, :] - source_depth_m, run, r_in[:, None])
+    tl_b = steep_cap(tl_b, r, env.bottom_depth(r) - source_depth_m, run, r_in)
+    return tl, tl_b
+
+
 def _job(args):
-    env, zs, run = args
-    field = run_pe(env, zs, run)
-    return cell_tl(field, run, env.bottom_depth(field.ranges))
+    return path_tl(*args)
 
 
 def _pool(workers: int):

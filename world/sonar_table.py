@@ -144,10 +144,10 @@ def read_table(path, scenario: Scenario | None = None) -> SETable:
 
     az = axes[3]
     step = 360.0 / len(az)
-    if len(az) > 1 and not np.allclose(np.diff(az), step, atol=1e-6):
-        no = rows[int(np.argmax(idx[3] == 1))][0]
-        raise TableError(path, no, f"azimuths {az.tolist()} are not evenly spaced round the circle "
-                         f"(every {step:g} deg)")
+    off = np.abs(keys[:, 3] - (az[0] + idx[3] * step)) > 1e-6
+    if off.any():
+        raise TableError(path, rows[int(np.argmax(off))][0], f"azimuths {az.tolist()} are not evenly "
+                         f"spaced round the circle (every {step:g} deg)")
 
     se = np.empty(shape + (nr, nd))
     block = np.array([v[N_KEYS:] for _, v in rows]).reshape(-1, nd, nr)  # depth-major
