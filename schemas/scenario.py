@@ -104,7 +104,9 @@ class SonarSpec(_Model):
     """Sonar performance model and detection (SPEC section 2).
 
     ``analytic`` constants are plausible values for a towed active sonar at a few kHz;
-    their sources are given in :mod:`world.sonar_analytic`.
+    their sources are given in :mod:`world.sonar_analytic`. The ``pe`` model's ocean,
+    reverberation and numerics are described in :mod:`world.sonar_env`,
+    :mod:`world.sonar_equation` and :mod:`world.sonar_pe`.
     """
 
     model: Literal["analytic", "pe", "table"] = "analytic"

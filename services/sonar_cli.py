@@ -65,12 +65,13 @@ def _build(scenario, workers, progress: bool):
 
 def _stats(table) -> dict:
     """SE min/max/mean over every platform, sonar depth, azimuth and target depth at 3 and
-    6 km, interpolated in range as :meth:`world.sonar.SETable.lookup` does."""
+    6 km, read with :meth:`world.sonar.SETable.lookup` as the world reads it."""
+    bearing = (table.azimuths_deg + 90.0)[:, None]  # table azimuth (from north) -> math angle
+    depth_idx = np.arange(len(table.depths))[None, :]
     out = {}
     for km in (3, 6):
-        f = np.clip((km * 1000.0 - table.ranges[0]) / (table.ranges[1] - table.ranges[0]), 0, len(table.ranges) - 1)
-        i = min(int(f), len(table.ranges) - 2)
-        v = table.se[..., i, :] * (1 - (f - i)) + table.se[..., i + 1, :] * (f - i)
+        v = np.array([table.lookup(x, y, zs, bearing, km * 1000.0, depth_idx)
+                      for x in table.platform_x for y in table.platform_y for zs in table.sonar_depths])
         out[f"{km}km"] = {"range_m": km * 1000.0, "min": float(v.min()), "max": float(v.max()),
                           "mean": float(v.mean())}
     return out

@@ -10,6 +10,7 @@ entry that cannot be read is treated as missing.
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import os
 import tempfile
@@ -18,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["cache_dir", "cache_key", "cache_path", "load", "save"]
+__all__ = ["cache_dir", "cache_key", "cache_path", "load", "save", "write_atomic"]
 
 
 def cache_dir() -> Path:
@@ -47,14 +48,14 @@ def load(model: str, key: str) -> dict[str, np.ndarray] | None:
         return None
 
 
-def save(model: str, key: str, arrays: dict[str, np.ndarray]) -> Path:
-    """Store ``arrays`` under ``key`` atomically (temporary file + rename)."""
-    path = cache_path(model, key)
+def write_atomic(path, data: bytes) -> Path:
+    """Write ``data`` to ``path`` through a temporary file in the same directory and a rename."""
+    path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{key[:16]}.", suffix=".tmp")
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as f:
-            np.savez(f, **arrays)
+            f.write(data)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
@@ -62,3 +63,10 @@ def save(model: str, key: str, arrays: dict[str, np.ndarray]) -> Path:
         Path(tmp).unlink(missing_ok=True)
         raise
     return path
+
+
+def save(model: str, key: str, arrays: dict[str, np.ndarray]) -> Path:
+    """Store ``arrays`` under ``key`` atomically (:func:`write_atomic`)."""
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    return write_atomic(cache_path(model, key), buf.getvalue())

@@ -28,9 +28,10 @@ touches the first two range cells only.
 
 Numerics, in wavelengths lambda = 1500 m/s / f: dz = ``pe_dz_wavelengths`` (0.2),
 dr = ``pe_dr_wavelengths`` (20), ``pe_pade_terms`` (8) Pade terms; pyram's defaults are
-0.1 and 8. At 3.5 kHz in the default ocean the cell TL of the defaults is within about
-1 dB of pyram's defaults at 3-14 km and within about 2 dB at 1 km and in the surface duct,
-at a sixth of the run time (NOTES-sonar.md). Output is sampled every depth step / 15 and
+0.1 and 8. At 3.5 kHz in the default ocean (16 paths from one platform) the cell TL
+differs from pyram's defaults by a median 0.4 dB (95% within 0.9 dB) beyond 3 km, 95%
+within 1.3 dB at 1-3 km and 1.8 dB inside 1 km, 2.6 dB at most, with no bias, at a fifth
+of the run time (1.05 s against 5.6 s a run; NOTES-sonar.md). Output is sampled every depth step / 15 and
 range step / 25; the run reaches one output step past the last cell. Below the deepest
 seafloor of the path lies 20 m or 20 wavelengths of sediment, whichever is more, then
 pyram's absorbing layer.

@@ -23,14 +23,13 @@ from __future__ import annotations
 
 import math
 from decimal import Decimal
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from schemas.scenario import Scenario
 from world.sonar import SETable
+from world.sonar_cache import write_atomic
 
 __all__ = ["TableError", "read_table", "write_table"]
 
@@ -194,13 +193,4 @@ def write_table(table: SETable, path) -> Path:
                     values = table.se[ix, iy, iz, ia].T.ravel()  # depth-major
                     out.append(" ".join(["0", _km(x), _km(y), repr(float(z)),
                                          repr(float(a))] + [repr(float(v)) for v in values]))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write("\n".join(out) + "\n")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return write_atomic(path, ("\n".join(out) + "\n").encode())
