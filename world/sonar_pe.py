@@ -37,8 +37,10 @@ seafloor of the path lies 20 m or 20 wavelengths of sediment, whichever is more,
 pyram's absorbing layer.
 
 Runs go to a process pool (``workers``, default every core) started by ``forkserver``
-with pyram preloaded; results are cached on disk (:mod:`world.sonar_cache`) under a key
-of every input that the table depends on (:func:`cache_inputs`).
+(safe beside other threads, e.g. a Zenoh session's) with pyram preloaded, so a script
+that builds a ``pe`` table needs the ``if __name__ == "__main__":`` guard. Results are
+cached on disk (:mod:`world.sonar_cache`) under a key of every input that the table
+depends on (:func:`cache_inputs`).
 """
 
 from __future__ import annotations
