@@ -4,11 +4,15 @@ world service.
     scenario.json        the resolved scenario
     summary.json         the figures of the run (see :meth:`Recorder.summary`)
     trajectory.jsonl     one row per vessel and iteration
-    decisions.jsonl      per vessel and iteration: the winning stimuli and each rule's
-                         firing strength for them (``orgsearch explain``)
+    decisions.jsonl      per vessel and iteration: the winning stimuli (cell, and when the
+                         run loop passes them, what the ORG sensed of each) and each
+                         rule's firing strength for them (``orgsearch explain``)
     snapshots.npz        P_ND maps every ``snapshot_interval`` iterations and at the end
     rules.jsonl          the rule base over time: clusters created, merged, replaced
     rulebase.json        each vessel's rule base at the end
+    rulebase.jsonl       the rule base over time as rule text: per vessel, the clusters
+                         added or changed (and the ids gone) since the last row, so the
+                         rules behind any iteration's decision can be read back
     speculation.jsonl    one row per speculation
     events.jsonl         vessels gone/rejoined, rejected messages, checkpoints
     plots/*.png          the seed's Fig. 8, 9 and 12, the paths
@@ -22,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["Recorder", "first_iteration_below", "path_metrics"]
+__all__ = ["Recorder", "first_iteration_below", "path_metrics", "winner_properties"]
 
 
 def first_iteration_below(series, threshold: float):
@@ -39,6 +43,19 @@ def path_metrics(positions: list, headings: list) -> tuple[float, float]:
     h = np.asarray(headings, dtype=float)
     turns = np.abs(np.mod(np.diff(h) + 180.0, 360.0) - 180.0) if len(h) > 1 else np.zeros(0)
     return length, float(turns.mean()) if turns.size else 0.0
+
+
+def winner_properties(stim, winners) -> list[dict]:
+    """What the vessel sensed of each winning stimulus (flat cell indices ``winners``):
+    the condition values its rules fired on."""
+    winners = np.asarray(winners, dtype=np.int64)
+    if winners.size == 0 or stim.n == 0:
+        return []
+    k = np.searchsorted(stim.idx, winners)
+    return [{"cell": int(stim.idx[j]), "pos": [round(float(v), 3) for v in stim.pos[j]],
+             "prob": round(float(stim.prob[j]), 6), "dist": round(float(stim.dist[j]), 3),
+             "dtheta": round(float(stim.dtheta[j]), 4), "se": round(float(stim.se[j]), 4),
+             "last_iter": int(stim.last_iter[j]), "rxss": bool(stim.rxss[j])} for j in k]
 
 
 def _json_default(o):
@@ -73,7 +90,8 @@ class Recorder:
         self.adopted = 0
         self.spec_wall = 0.0
         self._files = {name: open(self.out / f"{name}.jsonl", "w") for name in
-                       ("trajectory", "decisions", "rules", "speculation", "events")}
+                       ("trajectory", "decisions", "rules", "speculation", "events", "rulebase")}
+        self._rulebase_last: dict[str, dict] = {}
         (self.out / "scenario.json").write_text(scenario.model_dump_json(indent=2))
 
     def _write(self, name: str, row: dict) -> None:
@@ -86,14 +104,27 @@ class Recorder:
         for ev in events:
             self._write("rules", {"vessel": vessel, **ev})
 
+    def rulebase(self, vessel: str, iteration: int, rules: list[dict]) -> None:
+        """Record the vessel's rule base (``Org.rule_base()``) as of ``iteration`` (the
+        world's clock after the step): the clusters new or changed since the last row."""
+        last = self._rulebase_last.get(vessel, {})
+        now = {int(r["cluster"]): r for r in rules}
+        changed = [r for cid, r in now.items() if last.get(cid) != r]
+        gone = sorted(cid for cid in last if cid not in now)
+        if changed or gone or vessel not in self._rulebase_last:
+            self._write("rulebase", {"iteration": iteration, "vessel": vessel, "changed": changed, "gone": gone})
+        self._rulebase_last[vessel] = now
+
     def speculation(self, entry: dict) -> None:
         self.spec_count += 0 if entry.get("skipped") else 1
         self.adopted += 1 if entry.get("adopted") is not None else 0
         self.spec_wall += float(entry.get("wall_s", 0.0))
         self._write("speculation", entry)
 
-    def iteration(self, it: int, states: dict, moves: dict, decisions: dict, coasted: set = frozenset()) -> None:
-        """Record iteration ``it`` (the world's clock after the step)."""
+    def iteration(self, it: int, states: dict, moves: dict, decisions: dict, coasted: set = frozenset(),
+                  sensed: dict | None = None) -> None:
+        """Record iteration ``it`` (the world's clock after the step). ``sensed``: per
+        vessel, :func:`winner_properties` of its decision."""
         w = self.world
         self.mean_p.append(w.mean_p())
         self.mean_p_sensed.append(w.mean_p_sensed())
@@ -123,7 +154,9 @@ class Recorder:
                 self._write("decisions", {"iteration": it - 1, "vessel": vid, "winners": d.winners,
                                           "indicator": np.round(d.winner_indicator, 6),
                                           "strengths": np.round(d.winner_strengths, 6), "rules": d.rule_ids,
-                                          "lt": d.lt_trace})
+                                          "lt": d.lt_trace, "attention": mv.attention if mv is not None else None,
+                                          "n_sensed": d.n_sensed, "n_reacting": d.n_reacting,
+                                          **({"stimuli": sensed[vid]} if sensed and vid in sensed else {})})
             self._write("trajectory", row)
         if it % self.scenario.run.snapshot_interval == 0:
             self._snapshot(it)

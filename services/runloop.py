@@ -13,7 +13,7 @@ from pathlib import Path
 
 from org_agent.agent import VesselAgent
 from org_agent.speculation import SpecJob, SpecResult, run_alternate
-from services.recording import Recorder
+from services.recording import Recorder, winner_properties
 from world.sonar import build_sonar
 from world.world import World
 
@@ -90,13 +90,15 @@ def run_local(scenario, out_dir: str | Path, seed: int | None = None, iterations
         bar = tqdm(total=scenario.run.iterations, desc=f"{scenario.name} x{len(agents)}", unit="it", mininterval=1.0)
     try:
         for _ in range(scenario.run.iterations):
-            decisions, moves = {}, {}
+            decisions, moves, sensed = {}, {}, {}
             for vid in world.vessel_ids:
                 ag = agents[vid]
-                d, entry = ag.act(world.sense(vid), world.snapshot)
+                stim = world.sense(vid)
+                d, entry = ag.act(stim, world.snapshot)
                 if entry is not None:
                     rec.speculation(entry)
                 decisions[vid], moves[vid] = d, d.move
+                sensed[vid] = winner_properties(stim, d.winners)
             states = world.step(moves)
             for vid, ag in agents.items():
                 ag.learn(states[vid])
@@ -105,7 +107,8 @@ def run_local(scenario, out_dir: str | Path, seed: int | None = None, iterations
             for vid, ag in agents.items():
                 rec.rule_events(vid, ag.org.core.history[recorded[vid]:])
                 recorded[vid] = len(ag.org.core.history)
-            rec.iteration(world.iteration, states, moves, decisions)
+                rec.rulebase(vid, world.iteration, ag.org.rule_base())
+            rec.iteration(world.iteration, states, moves, decisions, sensed=sensed)
             if bar:
                 bar.update(1)
                 bar.set_postfix(mean_p=f"{world.mean_p():.3f}")
