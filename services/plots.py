@@ -107,7 +107,8 @@ def plot_run(run_dir) -> list[Path]:
         ax.set_ylabel(f"{vid}: cluster")
         ax.set_xlim(-1, summary["iterations"] + 1)
         ax.set_ylim(0.5, max([r["slot"] + 1 for r in rr] + [1]) + 0.5)
-        ax.legend(loc="upper left", fontsize=7, ncol=3)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(loc="upper left", fontsize=7, ncol=3)
     axes[-1, 0].set_xlabel("iteration")
     fig.suptitle("reactive memory: cluster updates and replacements (cf. Fig. 12)")
     written.append(run / "plots" / "fig12_clusters.png")

@@ -1,0 +1,190 @@
+"""Lawnmower coverage, greedy optimality, the planner run folder and the bench."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from schemas.scenario import Scenario
+from services.planners import GreedyPlanner, LawnmowerPlanner
+from services.planners.lawnmower import inertia_request, plan_lanes
+from world.world import World
+
+
+def _rect(sx, sy, vessels, t_phys=3000.0, **grid):
+    return Scenario.model_validate({
+        "name": "rect", "grid": {"size_m": [sx, sy, 195.0], **grid},
+        "sensing": {"t_physical_m": t_phys, "t_virtual_m": 16000.0},
+        "speculation": {"enabled": False}, "run": {"iterations": 20},
+        "vessels": vessels,
+    })
+
+
+def _cell_centres(sx, sy, cell=1000.0):
+    xs = (np.arange(int(sx / cell)) + 0.5) * cell
+    ys = (np.arange(int(sy / cell)) + 0.5) * cell
+    X, Y = np.meshgrid(xs, ys, indexing="ij")
+    return np.stack([X.ravel(), Y.ravel()], axis=1)
+
+
+def _dist_to_segments(pts, segs):
+    """Distance of every point to the nearest of the segments ((x0, y0), (x1, y1))."""
+    best = np.full(len(pts), np.inf)
+    for a, b in segs:
+        a, b = np.asarray(a, float), np.asarray(b, float)
+        ab = b - a
+        t = np.clip(((pts - a) @ ab) / max(ab @ ab, 1e-12), 0, 1)
+        d = np.hypot(*(pts - (a + t[:, None] * ab)).T)
+        best = np.minimum(best, d)
+    return best
+
+
+@pytest.mark.parametrize("k", [1, 3])
+def test_lawnmower_lanes_cover_every_cell_within_half_the_sweep_width(k):
+    sx, sy, W = 12000.0, 21000.0, 3000.0
+    plan = plan_lanes((sx, sy), (1000.0, 1000.0), k, W)
+    segs = [s for strip in plan["lanes"] for s in strip]
+    # lanes along the longer side (y): x constant along every lane
+    assert plan["along"] == 1
+    assert all(a[0] == b[0] for a, b in segs)
+    # K strips: 12 km / 1 = 12 km -> 4 lanes 3 km apart; 12 km / 3 = 4 km strips -> 2 lanes 2 km apart
+    assert len(segs) == {1: 4, 3: 6}[k]
+    d = _dist_to_segments(_cell_centres(sx, sy), segs)
+    assert d.max() <= W / 2 + 1e-9
+
+
+def test_lawnmower_driven_path_covers_the_rectangle():
+    sx, sy, W = 12000.0, 9000.0, 3000.0
+    sc = _rect(sx, sy, [{"id": "v0", "start_m": [6000.0, 4000.0, 0.0], "heading_deg": 90.0}])
+    w = World(sc)
+    lm = LawnmowerPlanner(sweep_width_m=W)
+    lm.reset(w)
+    assert lm.plan["along"] == 0  # 12 km > 9 km: lanes along x
+    path = [w.vessels["v0"].position[:2]]
+    for _ in range(200):
+        if lm.passes["v0"] >= 1:
+            break
+        st = w.step(lm.moves(w))["v0"]
+        path.append(st.position[:2])
+        # every move went through the filter: constant speed at most one step
+        assert math.hypot(*st.velocity[:2]) <= w.step_m + 1e-6
+    assert lm.passes["v0"] >= 1, "the pattern was not finished in 200 iterations"
+    segs = list(zip(path[:-1], path[1:]))
+    d = _dist_to_segments(_cell_centres(sx, sy), segs)
+    assert d.max() <= W / 2
+
+
+def _reachable_closest(u, v_prev, s, w):
+    """Brute force: the smallest angle to u of any filtered velocity one request can give."""
+    best = 180.0
+    for a in np.linspace(-math.pi, math.pi, 20001):
+        v = (1 - w) * s * np.array([math.cos(a), math.sin(a)]) + w * v_prev
+        best = min(best, math.degrees(math.acos(np.clip(v @ u / np.hypot(*v), -1, 1))))
+    return best
+
+
+def test_inertia_request_points_the_filtered_velocity_at_the_aim():
+    s, w = 400.0, 0.6
+    v_prev = np.array([0.0, s])  # heading north
+    # v = 0.4 s r + 0.6 v_prev can point along u iff 0.6 s sin(angle to north) <= 0.4 s,
+    # i.e. within 41.8 deg of north: math angles 48.2 .. 131.8 deg
+    for ang in (50.0, 60.0, 90.0, 120.0, 131.0):
+        u = np.array([math.cos(math.radians(ang)), math.sin(math.radians(ang))])
+        r = inertia_request(u, v_prev, s, w)
+        v = (1 - w) * s * r + w * v_prev
+        assert abs(np.hypot(*r) - 1) < 1e-9
+        assert math.degrees(math.atan2(v[1], v[0])) == pytest.approx(ang, abs=1e-6)
+    # beyond one step's turn: the request gives the reachable direction closest to u
+    for ang in (0.0, -90.0, 170.0):
+        u = np.array([math.cos(math.radians(ang)), math.sin(math.radians(ang))])
+        r = inertia_request(u, v_prev, s, w)
+        v = (1 - w) * s * r + w * v_prev
+        got = math.degrees(math.acos(np.clip(v @ u / np.hypot(*v), -1, 1)))
+        assert got == pytest.approx(_reachable_closest(u, v_prev, s, w), abs=0.05)
+
+
+def _reduction_by_stepping(world, vid, heading):
+    """P_ND reduction of one step along ``heading``, by the world itself (snapshot, step, restore)."""
+    snap = world.snapshot()
+    before = world.view(vid).sum()
+    h = math.radians(heading)
+    from world.physics import Move
+
+    world.step({vid: Move((world.step_m * math.cos(h), world.step_m * math.sin(h)), world.vessels[vid].sonar_depth_m)})
+    after = world.view(vid).sum()
+    world.restore(snap)
+    return before - after
+
+
+def test_greedy_never_picks_a_heading_with_a_lower_predicted_reduction():
+    sc = _rect(14000.0, 12000.0, [{"id": "v0", "start_m": [3000.0, 2500.0, 0.0], "heading_deg": 20.0}],
+               prior=0.4, hotspots=[{"x_m": 9000.0, "y_m": 6000.0, "radius_m": 2500.0, "p": 0.9}],
+               false_targets=[[5, 5, 0]])
+    w = World(sc)
+    g = GreedyPlanner()
+    g.reset(w)
+    for it in range(12):
+        red = np.array([_reduction_by_stepping(w, "v0", h) for h in np.arange(16) * 22.5])
+        mv = g.moves(w)["v0"]
+        chosen = math.degrees(math.atan2(mv.velocity[1], mv.velocity[0])) % 360.0
+        k = int(round(chosen / 22.5)) % 16
+        assert chosen == pytest.approx(k * 22.5, abs=1e-6)
+        assert red[k] >= red.max() - 1e-9 * max(1.0, red.max()), (it, k, red)
+        # and the planner's own prediction is what the world then does
+        np.testing.assert_allclose(g.last["v0"]["reductions"], red, rtol=1e-9, atol=1e-12)
+        w.step({"v0": mv})
+
+
+def test_greedy_shared_map_predicts_earlier_vessels_pings():
+    sc = _rect(12000.0, 12000.0, [{"id": "v0", "start_m": [5000.0, 5000.0, 0.0], "heading_deg": 0.0},
+                                  {"id": "v1", "start_m": [6000.0, 5500.0, 0.0], "heading_deg": 90.0}])
+    w = World(sc)
+    g = GreedyPlanner()
+    g.reset(w)
+    for _ in range(3):
+        moves = g.moves(w)
+        predicted = sum(g.last[v]["reductions"][g.last[v]["chosen"]] for v in ("v0", "v1"))
+        before = w.p_global.sum()
+        w.step(moves)
+        assert before - w.p_global.sum() == pytest.approx(predicted, rel=1e-9)
+
+
+def test_planner_run_folder_has_the_org_summary_fields(tmp_path):
+    from services.planners_cli import run_planned
+    from services.runloop import run_local
+
+    sc = _rect(8000.0, 8000.0, [{"id": "v0", "start_m": [1000.0, 1000.0, 0.0], "heading_deg": 45.0}])
+    org = run_local(sc.model_copy(deep=True), tmp_path / "org", iterations=4, plots=False)
+    for name in ("lawnmower", "greedy"):
+        s = run_planned(sc.model_copy(deep=True), name, tmp_path / name, iterations=4, plots=False)
+        assert s["planner"] == name
+        assert set(org) - set(s) == set()
+        assert len(s["mean_p_by_iteration"]) == 5
+        on_disk = json.loads((tmp_path / name / "summary.json").read_text())
+        assert on_disk["planner"] == name and on_disk["t90"] == s["t90"]
+        for f in ("trajectory.jsonl", "snapshots.npz", "scenario.json", "rulebase.json"):
+            assert (tmp_path / name / f).exists()
+
+
+def test_bench_runs_every_planner_on_the_same_world(tmp_path, capsys):
+    from services.cli import main
+
+    sc = _rect(8000.0, 8000.0, [{"id": "v0", "start_m": [1000.0, 1000.0, 0.0], "heading_deg": 45.0}])
+    f = tmp_path / "tiny.json"
+    f.write_text(sc.model_dump_json())
+    assert main(["bench", "--scenario", str(f), "--agents", "2", "--iterations", "30", "--seed", "3",
+                 "--out", str(tmp_path / "b"), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert set(out) >= {"scenario", "agents", "planners", "bound", "ratios"}
+    assert out["agents"] == 2
+    assert set(out["planners"]) == {"org", "lawnmower", "greedy"}
+    assert set(out["ratios"]) == {"org/lawnmower", "org/greedy", "org/bound"}
+    assert out["bound"]["sweep_width_m"] > 0 and out["bound"]["t90"] >= 1
+    for name, s in out["planners"].items():
+        assert s["planner"] == name and s["agents"] == 2 and s["seed"] == 3 and s["iterations"] == 30
+        assert s["mean_p_initial"] == out["planners"]["org"]["mean_p_initial"]
+    t = out["planners"]
+    if t["org"]["t90"] is not None and t["lawnmower"]["t90"] is not None:
+        assert out["ratios"]["org/lawnmower"] == pytest.approx(t["org"]["t90"] / t["lawnmower"]["t90"], abs=1e-4)
+    assert (tmp_path / "b" / "mean_pnd.png").exists() and (tmp_path / "b" / "bench.json").exists()

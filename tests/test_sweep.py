@@ -1,0 +1,107 @@
+"""Sweep width and bound against numbers worked out by hand (world/sweep.py)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from schemas.scenario import Scenario
+from world.sonar import SETable
+from world.sweep import bound_t90, prior_area_90, se_many, sweep_width
+from world.world import World
+
+
+def _flat_table(se_db: float, size=16000.0) -> SETable:
+    """A tiny SE table with the same SE everywhere: with Pd capped at 1 and pings only
+    within T_physical, a huge SE makes a definite-range ("cookie cutter") detector."""
+    ranges = 500.0 * (np.arange(30) + 0.5)
+    depths = 15.0 * (np.arange(13) + 1.0)
+    px = py = np.array([size / 4, 3 * size / 4])
+    sd = np.array([10.0, 50.0])
+    az = np.array([0.0, 90.0, 180.0, 270.0])
+    se = np.full((2, 2, 2, 4, 30, 13), se_db)
+    return SETable(px, py, sd, az, ranges, depths, se, source="test")
+
+
+def _scenario(t_phys=3000.0, dt=90.0, gain=None, cap=1.0, **grid):
+    sonar = {"pd_cap": cap}
+    if gain is not None:
+        sonar["directional_gain_db"] = gain
+    return Scenario.model_validate({
+        "grid": grid or {}, "sonar": sonar, "physics": {"dt_s": dt},
+        "sensing": {"t_physical_m": t_phys, "t_virtual_m": 16000.0},
+        "vessels": [{"id": "v0", "start_m": [8000.0, 8000.0, 0.0], "heading_deg": 90.0}],
+    })
+
+
+def test_definite_range_detector_has_sweep_width_2R():
+    R = 3000.0
+    w = World(_scenario(R), table=_flat_table(200.0))
+    W = sweep_width(w).width_m
+    # Pd = 1 at every ping within R, pings s = 399.6 m apart: q(x) = 1 wherever the chord
+    # 2 sqrt(R^2 - x^2) holds at least one ping, i.e. except within s^2 / (8 R) = 6.7 m of
+    # the edge on each side. So W = 2R to within 2 * 6.7 m.
+    assert abs(W - 2 * R) <= 2 * 399.6 ** 2 / (8 * R) + 1.0
+    assert W == pytest.approx(6000.0, rel=3e-3)
+
+
+def test_definite_range_converges_to_2R_with_short_steps():
+    R = 5000.0
+    w = World(_scenario(R, dt=10.0), table=_flat_table(200.0))  # s = 44.4 m
+    assert sweep_width(w).width_m == pytest.approx(2 * R, abs=1.0)
+
+
+def test_constant_pd_detector_matches_the_analytic_lateral_range_curve():
+    # SE constant and no directional gain: every ping within R detects with
+    # p = Phi(SE / 6 dB). Over a uniform ping phase, the chord L(x) = 2 sqrt(R^2 - x^2)
+    # holds k = floor(L / s) pings, or k + 1 with probability frac(L / s), so
+    # E q(x) = 1 - (1 - p)^k (1 - f p). W = integral of that, done here on a fine grid.
+    R, se = 3000.0, 3.0
+    w = World(_scenario(R, gain=[0.0] * 10), table=_flat_table(se))
+    p = 0.5 * (1 + math.erf(se / (6.0 * math.sqrt(2))))
+    s = w.step_m
+    x = np.linspace(-R, R, 200001)
+    L = 2 * np.sqrt(np.maximum(R * R - x * x, 0.0))
+    k = np.floor(L / s)
+    f = L / s - k
+    q = 1 - (1 - p) ** k * (1 - f * p)
+    expected = float(np.sum((q[1:] + q[:-1]) / 2 * np.diff(x)))
+    got = sweep_width(w, phases=64).width_m
+    assert got == pytest.approx(expected, rel=5e-3)
+    assert got < 2 * R
+
+
+def test_se_many_equals_the_tables_own_lookup():
+    sc = _scenario(6000.0)
+    w = World(sc)
+    rng = np.random.default_rng(1)
+    vx, vy = rng.uniform(0, 16000, 7), rng.uniform(0, 16000, 7)
+    bearing = rng.uniform(-180, 180, (7, 5))
+    rr = rng.uniform(0, 14000, (7, 5))
+    di = rng.integers(0, 13, 5)
+    got = se_many(w.table, vx, vy, 30.0, bearing, rr, di)
+    for n in range(7):
+        np.testing.assert_allclose(got[n], w.table.lookup(vx[n], vy[n], 30.0, bearing[n], rr[n], di))
+
+
+def test_bound_uniform_prior():
+    w = World(_scenario(3000.0), table=_flat_table(200.0))
+    # 16 x 16 cells of 1 km^2, uniform prior: 90% of the mass is in ceil(0.9 * 256) = 231 cells
+    assert prior_area_90(w) == pytest.approx(231e6)
+    W = 6000.0
+    b = bound_t90(w, W)
+    assert b["t90"] == math.ceil(231e6 / (W * w.step_m))  # 231e6 / (6000 * 399.6) = 96.3 -> 97
+    assert b["t90"] == 97
+    assert bound_t90(w, W, vessels=3)["t90"] == math.ceil(231e6 / (3 * W * w.step_m))
+
+
+def test_bound_hot_spot_prior_needs_only_the_hot_cell():
+    # 10 x 10 cells with prior 0.001 and one hot spot of 0.99 (radius 100 m) at the centre
+    # of cell (4, 4): total mass ~ 0.99 + 99 * 0.001 = 1.089, 90% of it = 0.98 < 0.99, so
+    # clearing that one cell would do: A90 = 1 km^2.
+    sc = _scenario(3000.0, size_m=(10000.0, 10000.0, 195.0), prior=0.001,
+                   hotspots=[{"x_m": 4500.0, "y_m": 4500.0, "radius_m": 100.0, "p": 0.99}])
+    sc.vessels[0].start_m = (5000.0, 5000.0, 0.0)
+    w = World(sc, table=_flat_table(200.0, 10000.0))
+    assert prior_area_90(w) == pytest.approx(1e6)
+    assert bound_t90(w, 6000.0)["t90"] == 1
