@@ -325,7 +325,7 @@ def explain_iteration(run_dir, iteration: int, vessel: str | None = None) -> str
                         + (", false target" if s.get("rxss") else ""))
             fired = [(ids[j], strengths[k][j]) for j in range(len(ids)) if k < len(strengths) and strengths[k][j] > 0]
             fired.sort(key=lambda t: -t[1])
-            firing = ", ".join(f"#{cid} {m:.3f}" for cid, m in fired) or "none"
+            firing = ", ".join(f"#{cid} {m:.3g}" for cid, m in fired) or "none"
             out.append(f"  {k + 1:2d}. {desc}; indicator {d['indicator'][k]:.3f}; rules firing: {firing}")
         out.append(" rules behind the decision (firing strength over the winners):")
         any_rule = False
@@ -339,7 +339,7 @@ def explain_iteration(run_dir, iteration: int, vessel: str | None = None) -> str
             origin = ORIGINS.get(r["origin"], r["origin"]) if r else "?"
             n_fired = sum(1 for m in col if m > 0)
             out.append(f"  #{cid} ({origin}{'; merges ' + str(r['merge_count']) if r else ''}): fired for {n_fired} of "
-                       f"{len(col)} winners, max {max(col):.3f}, mean {sum(col) / len(col):.3f}")
+                       f"{len(col)} winners, max {max(col):.3g}, mean {sum(col) / len(col):.3g}")
             out.append(f"       {text}")
         if not any_rule:
             out.append("  none fired: the move came from the long-term goals or the previous velocity")

@@ -93,7 +93,7 @@ def test_explain_iteration_reports_the_winners_and_the_firing_strengths(org_run)
     assert f"#{inst['cluster']} (instinct" in text
     assert INSTINCT3_WORDS in text
     col = [d["strengths"][k][j] for k in range(len(d["winners"]))]
-    assert f"max {max(col):.3f}" in text
+    assert f"max {max(col):.3g}" in text
     assert text.count("rules firing:") == len(d["winners"])
 
 

@@ -188,3 +188,17 @@ def test_bench_runs_every_planner_on_the_same_world(tmp_path, capsys):
     if t["org"]["t90"] is not None and t["lawnmower"]["t90"] is not None:
         assert out["ratios"]["org/lawnmower"] == pytest.approx(t["org"]["t90"] / t["lawnmower"]["t90"], abs=1e-4)
     assert (tmp_path / "b" / "mean_pnd.png").exists() and (tmp_path / "b" / "bench.json").exists()
+
+
+@pytest.mark.parametrize("planner", ["lawnmower", "greedy"])
+def test_cli_run_planner(tmp_path, capsys, planner):
+    from services.cli import main
+
+    sc = _rect(8000.0, 8000.0, [{"id": "v0", "start_m": [1000.0, 1000.0, 0.0], "heading_deg": 45.0}])
+    f = tmp_path / "tiny.json"
+    f.write_text(sc.model_dump_json())
+    assert main(["run", "--planner", planner, "--scenario", str(f), "--agents", "2", "--iterations", "5",
+                 "--out", str(tmp_path / planner), "--json"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    assert s["planner"] == planner and s["agents"] == 2 and s["iterations"] == 5
+    assert (tmp_path / planner / "plots" / "paths.png").exists()
