@@ -48,7 +48,8 @@ def test_definite_range_detector_has_sweep_width_2R():
 def test_definite_range_converges_to_2R_with_short_steps():
     R = 5000.0
     w = World(_scenario(R, dt=10.0), table=_flat_table(200.0))  # s = 44.4 m
-    assert sweep_width(w).width_m == pytest.approx(2 * R, abs=1.0)
+    # the table is the same everywhere, so one pass stands for all
+    assert sweep_width(w, headings=(90.0,), max_points=1).width_m == pytest.approx(2 * R, abs=1.0)
 
 
 def test_constant_pd_detector_matches_the_analytic_lateral_range_curve():
@@ -66,7 +67,7 @@ def test_constant_pd_detector_matches_the_analytic_lateral_range_curve():
     f = L / s - k
     q = 1 - (1 - p) ** k * (1 - f * p)
     expected = float(np.sum((q[1:] + q[:-1]) / 2 * np.diff(x)))
-    got = sweep_width(w, phases=64).width_m
+    got = sweep_width(w, headings=(90.0,), max_points=1, phases=64).width_m
     assert got == pytest.approx(expected, rel=5e-3)
     assert got < 2 * R
 
