@@ -205,12 +205,14 @@ class FilteredMsg(Msg):
 
 class LearnedMsg(Msg):
     """The agent learned from a FilteredMsg (``phase`` filtered) or from the other
-    vessels' rules (``phase`` rules): its new rule-base events and, for ``map+rules``,
-    the rules it learned fresh this iteration (memory-object states)."""
+    vessels' rules (``phase`` rules): its new rule-base events, its rule base and, for
+    ``map+rules``, the rules it offers to the others (Org.fresh_rules)."""
 
     phase: Literal["filtered", "rules"]
     events: list[RuleEvent] = []
     fresh_rules: list[dict[str, Any]] = []
+    #: the ORG's rule base after learning (Org.rule_base()), for rulebase.jsonl
+    rule_base: list[dict[str, Any]] = []
     timing: dict[str, float] = {}
 
 
@@ -220,8 +222,8 @@ class SharedRule(_Base):
 
 
 class RulesMsg(Msg):
-    """``map+rules``: the rules the other vessels learned this iteration, in the order
-    every agent learns them (services.runloop.share_rules)."""
+    """``map+rules``: the rules the other vessels offer this iteration, grouped by
+    sender in the order every agent learns them (services.runloop.share_rules)."""
 
     rules: list[SharedRule]
     want_state: bool = False

@@ -124,23 +124,22 @@ class AgentService:
                                    state=self.agent.org.to_state()))
         self._put(keys.learned(self.run_id, self.vid),
                   LearnedMsg(run=self.run_id, sender=self.vid, iteration=msg.iteration, phase=phase,
-                             events=self._new_events(), fresh_rules=fresh, timing={"learn_s": self._t_learn}))
+                             events=self._new_events(), fresh_rules=fresh, rule_base=self.agent.org.rule_base(),
+                             timing={"learn_s": self._t_learn}))
 
     def on_filtered(self, msg: FilteredMsg) -> None:
-        from services.runloop import fresh_rules
-
         t0 = time.perf_counter()
         self.agent.learn(msg.vessel.to_state())
-        fresh = fresh_rules(self.agent.org, msg.iteration) if self.sharing == "map+rules" else []
+        fresh = self.agent.org.fresh_rules() if self.sharing == "map+rules" else []
         self._t_learn = time.perf_counter() - t0
         self._learned(msg, "filtered", fresh)
 
     def on_rules(self, msg: RulesMsg) -> None:
-        from services.runloop import learn_shared
+        import itertools
 
         t0 = time.perf_counter()
-        for r in msg.rules:
-            learn_shared(self.agent.org, r.source, [r.rule], msg.iteration)
+        for source, group in itertools.groupby(msg.rules, key=lambda r: r.source):
+            self.agent.org.learn_shared([r.rule for r in group], source, msg.iteration)
         self._t_learn = time.perf_counter() - t0
         self._learned(msg, "rules", [])
 

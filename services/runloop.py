@@ -13,11 +13,11 @@ from pathlib import Path
 
 from org_agent.agent import VesselAgent
 from org_agent.speculation import SpecJob, SpecResult, run_alternate
-from services.recording import Recorder
+from services.recording import Recorder, winner_properties
 from world.sonar import build_sonar
 from world.world import World
 
-__all__ = ["run_local", "in_process_runner", "share_rules", "fresh_rules", "learn_shared"]
+__all__ = ["run_local", "in_process_runner", "share_rules"]
 
 
 def in_process_runner(scenario, table):
@@ -44,34 +44,15 @@ def pool_runner(scenario, pool: ProcessPoolExecutor):
     return run
 
 
-def fresh_rules(org, iteration: int) -> list[dict]:
-    """The rules an ORG learned fresh this iteration that ``map+rules`` shares:
-    speculation rules and adopted parameters (constraint rules are the vessel's own)."""
-    from org_agent.memory import _mo_to_state
-
-    return [_mo_to_state(mo) for mo in org.core.rows["rt"].items
-            if mo.origin == "speculation" and mo.last_iter == iteration and not mo.label.startswith("shared")]
-
-
-def learn_shared(org, source: str, rules: list[dict], iteration: int) -> None:
-    """LEARN the rules vessel ``source`` shared, in their order."""
-    from org_agent.memory import _mo_from_state
-
-    for st in rules:
-        mo = _mo_from_state(st)
-        mo.label = f"shared from {source}"
-        mo.origin = "shared"
-        org.core.learn(mo, iteration)
-
-
 def share_rules(agents: dict, iteration: int) -> None:
-    """``map+rules``: every ORG learns the rules the others learned this iteration
-    (:func:`fresh_rules`), receivers and sources in vessel order."""
-    fresh = {vid: fresh_rules(ag.org, iteration) for vid, ag in agents.items()}
-    for vid, ag in agents.items():
-        for other, rules in fresh.items():
-            if other != vid:
-                learn_shared(ag.org, other, rules, iteration)
+    """``map+rules``: after each iteration every ORG offers the rules it found by
+    speculation and not shared yet; the others LEARN them, senders and receivers in
+    vessel-id order."""
+    offers = [(vid, agents[vid].org.fresh_rules()) for vid in sorted(agents)]
+    for vid in sorted(agents):
+        for sender, rules in offers:
+            if sender != vid and rules:
+                agents[vid].org.learn_shared(rules, sender, iteration)
 
 
 def run_local(scenario, out_dir: str | Path, seed: int | None = None, iterations: int | None = None,
@@ -97,13 +78,15 @@ def run_local(scenario, out_dir: str | Path, seed: int | None = None, iterations
         bar = tqdm(total=scenario.run.iterations, desc=f"{scenario.name} x{len(agents)}", unit="it", mininterval=1.0)
     try:
         for _ in range(scenario.run.iterations):
-            decisions, moves = {}, {}
+            decisions, moves, sensed = {}, {}, {}
             for vid in world.vessel_ids:
                 ag = agents[vid]
-                d, entry = ag.act(world.sense(vid), world.snapshot)
+                stim = world.sense(vid)
+                d, entry = ag.act(stim, world.snapshot)
                 if entry is not None:
                     rec.speculation(entry)
                 decisions[vid], moves[vid] = d, d.move
+                sensed[vid] = winner_properties(stim, d.winners)
             states = world.step(moves)
             for vid, ag in agents.items():
                 ag.learn(states[vid])
@@ -112,7 +95,8 @@ def run_local(scenario, out_dir: str | Path, seed: int | None = None, iterations
             for vid, ag in agents.items():
                 rec.rule_events(vid, ag.org.core.history[recorded[vid]:])
                 recorded[vid] = len(ag.org.core.history)
-            rec.iteration(world.iteration, states, moves, decisions)
+                rec.rulebase(vid, world.iteration, ag.org.rule_base())
+            rec.iteration(world.iteration, states, moves, decisions, sensed=sensed)
             if bar:
                 bar.update(1)
                 bar.set_postfix(mean_p=f"{world.mean_p():.3f}")

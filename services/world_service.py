@@ -43,7 +43,7 @@ from schemas import keys
 from schemas.codec import decode, encode
 from schemas.messages import (EventMsg, FilteredMsg, KnowledgeMsg, LearnedMsg, MoveMsg, RulesMsg, ScenarioReply,
                               SharedRule, SnapshotReply, StimuliMsg, StopMsg, Tick, WireError, from_wire, to_wire)
-from services.recording import Recorder
+from services.recording import Recorder, winner_properties
 from world.physics import InvalidMove
 from world.sonar import build_sonar
 from world.world import World, WorldSnapshot
@@ -95,6 +95,7 @@ class WorldService:
         self.seen: set[str] = set()
         self.unsynced: set[str] = set()
         self.stored: dict[str, dict] = {}  # vessel -> Org.to_state() last received
+        self.rule_bases: dict[str, list] = {}  # vessel -> Org.rule_base() last received
         self.wall_before = 0.0
         self.timing = {"messaging_s": 0.0, "speculation_s": 0.0, "world_compute_s": 0.0, "agent_compute_s": 0.0,
                        "rounds": 0, "rejected": 0}
@@ -357,9 +358,11 @@ class WorldService:
         self._set_snapshot()
         targets = [v for v in self.ids if v in self.live]
         self._tick("stimuli", targets)
+        stims = {}
         for vid in targets:
             state = self.stored.get(vid) if vid in self.unsynced else None
-            self._put(keys.stimuli(run, vid), StimuliMsg.of(run, w.sense(vid), state))
+            stims[vid] = w.sense(vid)
+            self._put(keys.stimuli(run, vid), StimuliMsg.of(run, stims[vid], state))
             self.unsynced.discard(vid)
         t_pub = time.perf_counter()
         got = self._collect("stimuli", targets, ("move",))
@@ -368,6 +371,7 @@ class WorldService:
         moves = {vid: m.to_move() for vid, m in replies.items()}
         decisions = {vid: m.decision.to_decision(moves[vid], i) for vid, m in replies.items()}
         events = {vid: list(m.events) for vid, m in replies.items()}
+        sensed = {vid: winner_properties(stims[vid], decisions[vid].winners) for vid in decisions}
         spec_s = [float(m.timing.get("speculation_s", 0.0)) for m in replies.values()]
         agent_s = [float(m.timing.get("act_s", 0.0)) for m in replies.values()]
         for vid in self.ids:
@@ -394,6 +398,7 @@ class WorldService:
             if leaf == "learned":
                 events.setdefault(vid, []).extend(m.events)
                 fresh[vid] = m.fresh_rules
+                self.rule_bases[vid] = m.rule_base
             else:
                 self.stored[vid] = m.state
         if self.sharing == "map+rules" and any(fresh.values()):
@@ -401,7 +406,9 @@ class WorldService:
         t_rules = time.perf_counter()
         for vid in self.ids:
             self.rec.rule_events(vid, events.get(vid, []))
-        self.rec.iteration(j, states, moves, decisions, coasted)
+            if vid in self.rule_bases:
+                self.rec.rulebase(vid, j, self.rule_bases[vid])
+        self.rec.iteration(j, states, moves, decisions, coasted, sensed=sensed)
         if j % self.checkpoint_every == 0 and j < self.n_iter:
             self._checkpoint()
         t_end = time.perf_counter()
@@ -424,13 +431,14 @@ class WorldService:
         targets = [v for v in self.ids if v in self.live]
         self._tick("rules", targets)
         for vid in targets:
-            rules = [SharedRule(source=o, rule=r) for o in self.ids if o != vid for r in fresh.get(o, [])]
+            rules = [SharedRule(source=o, rule=r) for o in sorted(self.ids) if o != vid for r in fresh.get(o, [])]
             self._put(keys.rules(run, vid), RulesMsg(run=run, sender="world", iteration=j, rules=rules,
                                                      want_state=want))
         got = self._collect("rules", targets, ("learned", "knowledge") if want else ("learned",))
         for (leaf, vid), m in got.items():
             if leaf == "learned":
                 events.setdefault(vid, []).extend(m.events)
+                self.rule_bases[vid] = m.rule_base
             else:
                 self.stored[vid] = m.state
 
@@ -439,7 +447,8 @@ class WorldService:
         j = self.world.iteration
         self._event("checkpoint")
         ck = {"run": self.run_id, "iteration": j, "world": self.world.snapshot().to_dict(),
-              "recorder": self.rec.to_state(), "stored": self.stored, "sharing": self.sharing,
+              "recorder": self.rec.to_state(), "stored": self.stored, "rule_bases": self.rule_bases,
+              "sharing": self.sharing,
               "wall_s": self.wall_before + (time.perf_counter() - self._t_run), "timing": self.timing}
         tmp = self.out / (CHECKPOINT + ".tmp")
         with open(tmp, "wb") as f:
@@ -454,6 +463,7 @@ class WorldService:
         self.rec = Recorder.resume(self.sc, self.world, self.out, ck["recorder"], planner="org",
                                    sharing=self.sharing)
         self.stored = dict(ck["stored"])
+        self.rule_bases = dict(ck["rule_bases"])
         self.wall_before = float(ck["wall_s"])
         self.timing.update(ck.get("timing", {}))
         self.unsynced = set(self.ids)  # every agent reloads its state at the checkpoint

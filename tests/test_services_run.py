@@ -19,7 +19,7 @@ def _tick(data):
     return from_wire(Tick, data)
 
 
-@pytest.mark.parametrize("agents,sharing", [(1, "map"), (3, "none")])
+@pytest.mark.parametrize("agents,sharing", [(1, "map"), (3, "none"), (3, "map+rules")])
 def test_launcher_run_matches_the_local_run(tmp_path, agents, sharing):
     from services.launcher import run_distributed
 
@@ -31,8 +31,10 @@ def test_launcher_run_matches_the_local_run(tmp_path, agents, sharing):
     dist = run_distributed(sc, tmp_path / "zenoh", sharing=sharing, plots=False)
     assert comparable(dist) == comparable(local)
     assert dist["agents"] == agents and dist["iterations"] == 15
-    for f in ("trajectory.jsonl", "rules.jsonl", "rulebase.json"):
+    for f in ("trajectory.jsonl", "decisions.jsonl", "rules.jsonl", "rulebase.json", "rulebase.jsonl"):
         assert (tmp_path / "zenoh" / f).read_text() == (tmp_path / "local" / f).read_text(), f
+    if sharing == "map+rules":  # the world relayed rules, and they were learned
+        assert '"origin":"shared"' in (tmp_path / "zenoh" / "rules.jsonl").read_text()
 
 
 def test_sigkill_of_an_agent_coasts_it_and_a_restart_rejoins(tmp_path):
