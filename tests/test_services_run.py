@@ -69,13 +69,16 @@ def test_sigkill_of_an_agent_coasts_it_and_a_restart_rejoins(tmp_path):
     rejoined = [e for e in events if e["event"] == "vessel_rejoined"]
     assert [e["vessel"] for e in rejoined] == ["v1"] and rejoined[0]["iteration"] <= back_at
     r = rejoined[0]["iteration"]
-    # the vessel coasted in every step from the one it missed until it answered again
-    assert summary["coasted_iterations"]["v1"] == list(range(g + 1, r + 1))
+    # the vessel coasted in every step from the one it missed until it answered again: the
+    # restarted agent gets the stimuli of the iteration that starts after its token is seen
+    # (the same iteration, if seen between iterations or after the step; else the next)
+    coasted = summary["coasted_iterations"]["v1"]
+    assert coasted in (list(range(g + 1, r + 1)), list(range(g + 1, r + 2)))
     assert summary["coasted_iterations"]["v0"] == [] and summary["coasted_iterations"]["v2"] == []
     rows = [json.loads(l) for l in (out / "trajectory.jsonl").read_text().splitlines()]
     v1 = {row["iteration"]: row for row in rows if row["vessel"] == "v1"}
     assert sorted(v1) == list(range(1, 31))
-    assert all(v1[i]["coasted"] == (g < i <= r) for i in v1)
+    assert [i for i in v1 if v1[i]["coasted"]] == coasted
 
 
 def test_sigkill_of_the_world_and_a_restart_continue_from_the_checkpoint(tmp_path):
