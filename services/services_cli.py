@@ -5,7 +5,6 @@ them. SIGINT and SIGTERM end a service cleanly (session closed, token withdrawn)
 
 from __future__ import annotations
 
-import argparse
 import logging
 import os
 import signal

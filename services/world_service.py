@@ -58,7 +58,7 @@ _INBOUND = {"move": MoveMsg, "learned": LearnedMsg, "knowledge": KnowledgeMsg}
 
 
 class Rejected(Exception):
-    def __init__(self, reason: str, detail: str):  # noqa: D107
+    def __init__(self, reason: str, detail: str):
         super().__init__(f"{reason}: {detail}")
         self.reason, self.detail = reason, detail
 
