@@ -58,6 +58,8 @@ class AgentService:
         self.q: queue.Queue = queue.Queue()
         self.recorded = 0
         self.agent = None
+        self._out: list = []
+        self._answered: dict = {}  # leaf -> (iteration, [(key, payload)]) of the last answer
 
     def _build(self, info: ScenarioReply) -> None:
         from org_agent.agent import VesselAgent
@@ -93,7 +95,9 @@ class AgentService:
         raise TimeoutError(f"no snapshot of iteration {iteration} from the world")
 
     def _put(self, key: str, msg) -> None:
-        self.z.put(key, to_wire(msg))
+        data = to_wire(msg)
+        self._out.append((key, data))
+        self.z.put(key, data)
 
     # -- handlers ----------------------------------------------------------------------
     def on_stimuli(self, msg: StimuliMsg) -> None:
@@ -102,6 +106,7 @@ class AgentService:
             org.load_state(msg.org_state)
             org.pending = None
             self.recorded = len(org.core.history)
+            self._answered.clear()  # answers given before the world rolled back are void
             log.info("%s: ORG state of iteration %s loaded", self.vid, msg.org_state.get("iteration"))
         t0 = time.perf_counter()
         spec0 = self.agent.spec_wall_s
@@ -171,7 +176,14 @@ class AgentService:
                 if msg.run != run or msg.sender != "world":
                     log.warning("%s: ignored a %s message from %r of run %r", vid, leaf, msg.sender, msg.run)
                     continue
+                last = self._answered.get(leaf)
+                if last and last[0] == msg.iteration and getattr(msg, "org_state", None) is None:
+                    for key, payload in last[1]:  # the world repeated itself: same answer
+                        z.put(key, payload)
+                    continue
+                self._out = []
                 getattr(self, f"on_{leaf}")(msg)
+                self._answered[leaf] = (msg.iteration, self._out)
         finally:
             if token is not None:
                 token.undeclare()

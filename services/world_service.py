@@ -53,6 +53,8 @@ __all__ = ["WorldService", "CHECKPOINT", "load_checkpoint"]
 log = logging.getLogger("orgsearch.world")
 
 CHECKPOINT = "checkpoint.msgpack"
+#: seconds between repeats of a phase's message to a vessel that has not answered
+RESEND_S = 1.0
 #: the world's answers: leaf -> model
 _INBOUND = {"move": MoveMsg, "learned": LearnedMsg, "knowledge": KnowledgeMsg}
 
@@ -145,8 +147,10 @@ class WorldService:
                                            snapshot=s.to_dict()))
         self._snap_iteration = s.iteration
 
-    def _put(self, key: str, msg) -> None:
-        self.z.put(key, to_wire(msg))
+    def _put(self, key: str, msg) -> bytes:
+        data = to_wire(msg)
+        self.z.put(key, data)
+        return data
 
     def _event(self, event: str, vessel=None, key=None, reason=None, **detail) -> None:
         it = self.world.iteration
@@ -260,20 +264,33 @@ class WorldService:
         self._event("rejected", vessel=parsed[1] if parsed else None, key=key, reason=r.reason, detail=r.detail)
 
     # -- one phase ---------------------------------------------------------------------
-    def _collect(self, phase: str, targets: list[str], leaves: tuple[str, ...]) -> dict:
+    def _collect(self, phase: str, targets: list[str], leaves: tuple[str, ...], sent: dict) -> dict:
         """Wait until every target vessel still live has sent each of ``leaves`` for
-        this phase, or the deadline; returns {(leaf, vessel): message}."""
+        this phase, or the deadline; returns {(leaf, vessel): message}. What the phase
+        sent a vessel (``sent``: vessel -> (key, payload)) is sent again every
+        ``RESEND_S`` while it has not answered: a put can reach the router before a
+        just-joined agent's subscription has reached this session, and is then lost.
+        Agents answer a repeated message with their first answer, so results do not
+        depend on it; an identical repeated answer is ignored."""
         self._phase = (phase, self.world.iteration, leaves)
         got: dict = {}
+        payloads: dict = {}
         end = time.monotonic() + self.deadline_s
+        resend = time.monotonic() + RESEND_S
         waiting = {(leaf, v) for v in targets for leaf in leaves}
         try:
             while waiting:
-                left = end - time.monotonic()
+                now = time.monotonic()
+                left = end - now
                 if left <= 0:
                     break
+                if now >= resend:
+                    for vid in sorted({v for _, v in waiting}):
+                        if vid in sent and vid in self.live:
+                            self.z.put(*sent[vid])
+                    resend = now + RESEND_S
                 try:
-                    item = self.q.get(timeout=min(left, 0.5))
+                    item = self.q.get(timeout=min(left, 0.25))
                 except queue.Empty:
                     continue
                 kind, key, data = item
@@ -284,6 +301,8 @@ class WorldService:
                     continue
                 if kind == "stop":
                     raise KeyboardInterrupt("stop message")
+                if payloads.get(key) == data:
+                    continue  # the same answer again (to a repeated message)
                 try:
                     leaf, vid, msg = self._validate(key, data)
                     if (leaf, vid) in got:
@@ -294,6 +313,7 @@ class WorldService:
                     self._reject(key, r)
                     continue
                 got[(leaf, vid)] = msg
+                payloads[key] = data
                 waiting.discard((leaf, vid))
         finally:
             self._phase = None
@@ -358,14 +378,15 @@ class WorldService:
         self._set_snapshot()
         targets = [v for v in self.ids if v in self.live]
         self._tick("stimuli", targets)
-        stims = {}
+        stims, sent = {}, {}
         for vid in targets:
             state = self.stored.get(vid) if vid in self.unsynced else None
             stims[vid] = w.sense(vid)
-            self._put(keys.stimuli(run, vid), StimuliMsg.of(run, stims[vid], state))
+            k = keys.stimuli(run, vid)
+            sent[vid] = (k, self._put(k, StimuliMsg.of(run, stims[vid], state)))
             self.unsynced.discard(vid)
         t_pub = time.perf_counter()
-        got = self._collect("stimuli", targets, ("move",))
+        got = self._collect("stimuli", targets, ("move",), sent)
         t_got = time.perf_counter()
         replies = {vid: got[("move", vid)] for vid in self.ids if ("move", vid) in got}
         moves = {vid: m.to_move() for vid, m in replies.items()}
@@ -386,11 +407,13 @@ class WorldService:
         # filtered -> learned
         targets = [v for v in self.ids if v in self.live]
         self._tick("filtered", targets)
+        sent = {}
         for vid in targets:
-            self._put(keys.filtered(run, vid), FilteredMsg(run=run, sender="world", iteration=j,
-                                                           vessel=_vs(states[vid]), want_state=want))
+            k = keys.filtered(run, vid)
+            sent[vid] = (k, self._put(k, FilteredMsg(run=run, sender="world", iteration=j, vessel=_vs(states[vid]),
+                                                     want_state=want)))
         leaves = ("learned", "knowledge") if want else ("learned",)
-        got = self._collect("filtered", targets, leaves)
+        got = self._collect("filtered", targets, leaves, sent)
         t_learned = time.perf_counter()
         learn_s = [float(m.timing.get("learn_s", 0.0)) for (leaf, _), m in got.items() if leaf == "learned"]
         fresh = {}
@@ -430,11 +453,13 @@ class WorldService:
         run = self.run_id
         targets = [v for v in self.ids if v in self.live]
         self._tick("rules", targets)
+        sent = {}
         for vid in targets:
             rules = [SharedRule(source=o, rule=r) for o in sorted(self.ids) if o != vid for r in fresh.get(o, [])]
-            self._put(keys.rules(run, vid), RulesMsg(run=run, sender="world", iteration=j, rules=rules,
-                                                     want_state=want))
-        got = self._collect("rules", targets, ("learned", "knowledge") if want else ("learned",))
+            k = keys.rules(run, vid)
+            sent[vid] = (k, self._put(k, RulesMsg(run=run, sender="world", iteration=j, rules=rules,
+                                                  want_state=want)))
+        got = self._collect("rules", targets, ("learned", "knowledge") if want else ("learned",), sent)
         for (leaf, vid), m in got.items():
             if leaf == "learned":
                 events.setdefault(vid, []).extend(m.events)

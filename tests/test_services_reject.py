@@ -95,7 +95,8 @@ def test_bad_messages_on_every_key_are_rejected_and_change_nothing(tmp_path):
 
         # a good move from v0 alone does not step the world either; with v1's it does
         s.put(k0, to_wire(_move("v0", 0)))
-        s.put(k0, to_wire(_move("v0", 0)))
+        s.put(k0, to_wire(_move("v0", 0)))  # the same answer again is ignored
+        s.put(k0, to_wire(_move("v0", 0, velocity=(90.0, 0.0))))  # a different second answer is not
         _expect_rejections(events, [(k0, "duplicate")])
         s.put(keys.move(RUN, "v1"), to_wire(_move("v1", 0)))
         for v in ("v0", "v1"):
