@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 from services.planners import make_planner
+from services.progress import iteration_bar
 from services.recording import Recorder
 from world.sonar import build_sonar
 from world.world import World
@@ -35,23 +36,17 @@ def run_planned(scenario, planner, out_dir: str | Path, seed: int | None = None,
     world.reset(scenario.run.seed)
     planner.reset(world)
     rec = Recorder(scenario, world, out_dir, planner=planner.name, sharing=sharing)
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=scenario.run.iterations, desc=f"{scenario.name} {planner.name} x{len(world.vessel_ids)}",
-                   unit="it", mininterval=1.0)
+    bar = iteration_bar(scenario.run.iterations, f"{scenario.name} {planner.name} x{len(world.vessel_ids)}",
+                        progress)
     try:
         for _ in range(scenario.run.iterations):
             moves = planner.moves(world)
             states = world.step(moves)
             rec.iteration(world.iteration, states, moves, {})
-            if bar:
-                bar.update(1)
-                bar.set_postfix(mean_p=f"{world.mean_p():.3f}")
+            bar.update(1)
+            bar.set_postfix(mean_p=f"{world.mean_p():.3f}")
     finally:
-        if bar:
-            bar.close()
+        bar.close()
     return rec.finish(time.perf_counter() - t0, {}, extra={"planner_params": planner.params()}, plots=plots)
 
 

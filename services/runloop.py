@@ -13,6 +13,7 @@ from pathlib import Path
 
 from org_agent.agent import VesselAgent
 from org_agent.speculation import SpecJob, SpecResult, run_alternate
+from services.progress import iteration_bar
 from services.recording import Recorder, winner_properties
 from world.sonar import build_sonar
 from world.world import World
@@ -71,11 +72,7 @@ def run_local(scenario, out_dir: str | Path, seed: int | None = None, iterations
     agents = {vid: VesselAgent(scenario, world, vid, runner, sharing) for vid in world.vessel_ids}
     rec = Recorder(scenario, world, out_dir, planner="org", sharing=sharing)
     recorded = {vid: 0 for vid in agents}
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=scenario.run.iterations, desc=f"{scenario.name} x{len(agents)}", unit="it", mininterval=1.0)
+    bar = iteration_bar(scenario.run.iterations, f"{scenario.name} x{len(agents)}", progress)
     try:
         for _ in range(scenario.run.iterations):
             decisions, moves, sensed = {}, {}, {}
@@ -97,12 +94,10 @@ def run_local(scenario, out_dir: str | Path, seed: int | None = None, iterations
                 recorded[vid] = len(ag.org.core.history)
                 rec.rulebase(vid, world.iteration, ag.org.rule_base())
             rec.iteration(world.iteration, states, moves, decisions, sensed=sensed)
-            if bar:
-                bar.update(1)
-                bar.set_postfix(mean_p=f"{world.mean_p():.3f}")
+            bar.update(1)
+            bar.set_postfix(mean_p=f"{world.mean_p():.3f}")
     finally:
-        if bar:
-            bar.close()
+        bar.close()
         if pool:
             pool.shutdown()
     rulebases = {vid: ag.org.rule_base() for vid, ag in agents.items()}
