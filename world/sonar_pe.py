@@ -18,7 +18,7 @@ reverberation) is the same average over the half depth step above the bottom.
 
 Wide angles: a split-step Pade step approximates the phase k0 dr (1 - cos theta) of a
 wave at angle theta; with n Pade terms the field stays accurate (< 1 dB against free-field
-spreading, NOTES-sonar.md) while that phase is below about n radians (measured with 8
+spreading, docs/notes-sonar.md) while that phase is below about n radians (measured with 8
 terms: 20 deg at dr = 20 lambda, 29 deg at 10 lambda, 32 deg at 8 lambda and dz = 0.1
 lambda), and steeper energy near the source is lost. Cells (and seafloor points) whose
 near edge is seen from the sonar at more than ``APERTURE_SHARE`` of that angle therefore
@@ -31,7 +31,7 @@ dr = ``pe_dr_wavelengths`` (20), ``pe_pade_terms`` (8) Pade terms; pyram's defau
 0.1 and 8. At 3.5 kHz in the default ocean (16 paths from one platform) the cell TL
 differs from pyram's defaults by a median 0.4 dB (95% within 0.9 dB) beyond 3 km, 95%
 within 1.3 dB at 1-3 km and 1.8 dB inside 1 km, 2.6 dB at most, with no bias, at a fifth
-of the run time (1.05 s against 5.6 s a run; NOTES-sonar.md). Output is sampled every depth step / 15 and
+of the run time (1.05 s against 5.6 s a run; docs/notes-sonar.md). Output is sampled every depth step / 15 and
 range step / 25; the run reaches one output step past the last cell. Below the deepest
 seafloor of the path lies 20 m or 20 wavelengths of sediment, whichever is more, then
 pyram's absorbing layer.
