@@ -29,7 +29,7 @@ from org_agent.properties import (EXTERNAL, INTERNAL, LONGTERM, MOTOR, NAMES, RE
                                   PropertySpace, is_derivative, prop_by_name)
 from org_agent.symbols import MemoryObject, PropertyObject
 
-__all__ = ["RuleError", "parse_rule", "rule_text", "INSTINCTS"]
+__all__ = ["RuleError", "parse_rule", "rule_text", "check_rules", "INSTINCTS"]
 
 INSTINCTS = {
     "instinct1": "IF prob IS large_pos THEN ddist IS large_neg INTENT dprob IS large_neg",
@@ -173,3 +173,14 @@ def rule_text(mo: MemoryObject) -> str:
             text += (" INTENT " if motor else " THEN ") + " AND ".join(
                 f"{NAMES[p]} IS {_fmt(mo.effect.values[PropertySpace.cols(p)])}" for p in intent)
     return text
+
+
+def check_rules(scenario, space: PropertySpace, where: str | None = None) -> None:
+    """Parse every rule of a scenario; a bad one raises RuleError naming its field (and
+    ``where``, the file, if given)."""
+    for field, default in (("instincts", EXTERNAL | REACTIVE), ("longterm_rules", EXTERNAL | LONGTERM)):
+        for i, text in enumerate(getattr(scenario.org, field)):
+            try:
+                parse_rule(text, space, default)
+            except RuleError as e:
+                raise RuleError(f"{where or 'scenario ' + scenario.name}: org.{field}[{i}]: {e}") from None

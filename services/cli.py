@@ -33,12 +33,17 @@ def _add_run(sub):
 
 
 def _scenario_for(args):
+    from org_agent.properties import PropertySpace
+    from org_agent.rules import check_rules
     from world.fleet import with_vessels
-    from world.scenarios import load_scenario
+    from world.scenarios import ScenarioError, load_scenario
 
     sc = load_scenario(args.scenario)
-    if getattr(args, "agents", None):
+    if getattr(args, "agents", None) is not None:
+        if args.agents < 1:
+            raise ScenarioError(f"--agents must be at least 1, got {args.agents}")
         sc = with_vessels(sc, args.agents)
+    check_rules(sc, PropertySpace.from_scenario(sc, -100.0, 100.0), where=str(args.scenario))
     return sc
 
 
@@ -141,12 +146,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    from org_agent.rules import RuleError
     from world.scenarios import ScenarioError
 
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except ScenarioError as e:
+    except (ScenarioError, RuleError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

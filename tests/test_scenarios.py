@@ -60,3 +60,15 @@ def test_thirteen_depth_levels_work():
     sc.grid.depths_m = [15.0 * k for k in range(1, 14)]
     w = World(sc)
     assert w.grid.n == 16 * 16 * 13 and w.sense("v0").n > 0
+
+
+def test_cli_names_a_bad_rule_and_its_file(tmp_path, capsys):
+    from services.cli import main
+
+    p = tmp_path / "rules.toml"
+    p.write_text('[org]\ninstincts = ["instinct3", "IF prob IS large_pos THEN ddist IS enormous"]\n')
+    assert main(["run", "--local", "--scenario", str(p), "--out", str(tmp_path / "out"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "rules.toml: org.instincts[1]" in err and "'enormous' is not a set" in err
+    assert not (tmp_path / "out" / "summary.json").exists()
+    assert main(["run", "--local", "--scenario", "paper-fig15", "--agents", "0", "--out", str(tmp_path / "o2")]) == 2
