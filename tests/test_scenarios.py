@@ -72,3 +72,15 @@ def test_cli_names_a_bad_rule_and_its_file(tmp_path, capsys):
     assert "rules.toml: org.instincts[1]" in err and "'enormous' is not a set" in err
     assert not (tmp_path / "out" / "summary.json").exists()
     assert main(["run", "--local", "--scenario", "paper-fig15", "--agents", "0", "--out", str(tmp_path / "o2")]) == 2
+
+
+def test_the_readme_example_scenario_is_valid(tmp_path):
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    start = text.index("```toml") + len("```toml")
+    p = tmp_path / "example.toml"
+    p.write_text(text[start:text.index("```", start)])
+    sc = load_scenario(p)
+    assert [v.id for v in sc.vessels] == ["alpha", "bravo"] and sc.grid.hotspots[0].p == 0.95
+    assert sc.grid.false_targets == [(3, 4, 0)]
