@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from org_agent.properties import GAUSSIAN, TRIANGULAR, PropertySpace
+from org_agent.properties import GAUSSIAN, PropertySpace
 
 __all__ = ["membership", "reaction"]
 
@@ -36,8 +36,9 @@ def _per_column_log(space: PropertySpace, U, V, cols):
     r = np.maximum(np.maximum(np.abs(hi - V), np.abs(lo - V)), _TINY)  # (J, C')
     d = (U[:, None, :] - V[None, :, :]) / r[None]
     gauss = -sig * d * d
+    # triangular, and step, which Mbr.m computes the same way: 1 - |d|
     lin = np.log(np.maximum(1.0 - np.abs(d), _TINY))
-    return np.where(mf == GAUSSIAN, gauss, np.where(mf == TRIANGULAR, lin, lin))
+    return np.where(mf == GAUSSIAN, gauss, lin)
 
 
 def membership(space: PropertySpace, u_vals, u_active, u_type: int, v_vals, v_active, v_type,

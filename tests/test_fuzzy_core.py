@@ -188,3 +188,15 @@ def test_recall_ranks_by_membership(space):
     ranked = core.recall(PropertyObject(INTERNAL | REACTIVE).set(P.NUM_OBJECTS, 10.0))
     assert [slot for slot, _ in ranked] == [1, 2, 0]
     assert ranked[0][1] > ranked[1][1] > ranked[2][1] > 0
+
+
+def test_triangular_membership_by_hand(space):
+    from org_agent.properties import TRIANGULAR
+
+    space.mf[PropertySpace.cols(P.DIST)] = TRIANGULAR
+    inst = parse_rule("instinct3", space)
+    s = stim(space, 1.0, 1.8, 9500.0)
+    m = membership(space, s.values[None], s.active, RT, inst.condition.values[None],
+                   inst.condition.active[None], np.array([RT]))
+    # dist: 1 - |9500 - 3000| / 13000 = 0.5; prob and dtheta match exactly
+    assert m[0, 0] == pytest.approx(0.5, rel=1e-9)
