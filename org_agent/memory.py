@@ -151,7 +151,7 @@ class Core:
             return self._create(row, mo, iteration, 0.0)
         m, _ = self.memberships(mo.condition.as_batch(), row, effect_only=False)
         has_effect = mo.effect is not None and bool(mo.effect.active.any())
-        cv, ca, types, ev, ea, has = row.arrays()
+        _, _, types, _, _, has = row.arrays()
         # a rule clusters with rules, a remembered stimulus with remembered stimuli
         m = np.where(has == has_effect, m[0], 0.0)
         best = int(np.argmax(m))
