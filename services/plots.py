@@ -80,10 +80,10 @@ def plot_run(run_dir) -> list[Path]:
     fig, ax = plt.subplots(figsize=(7, 4.5), constrained_layout=True)
     ax.plot(summary["mean_p_by_iteration"], label="mean P_ND, whole area")
     ax.plot(summary["mean_p_sensed_by_iteration"], "--", label="mean P_ND, cells sensed so far (seed's Fig. 9)")
-    for key, frac in (("t80", 0.2), ("t90", 0.1)):
+    for key, height in (("t80", 0.95), ("t90", 0.85)):  # staggered: the two can be close
         if summary[key] is not None:
             ax.axvline(summary[key], color="grey", lw=0.8, ls=":")
-            ax.text(summary[key], summary["mean_p_initial"] * 0.95, f" {key}={summary[key]}", fontsize=8)
+            ax.text(summary[key], summary["mean_p_initial"] * height, f" {key}={summary[key]}", fontsize=8)
     ax.set_xlabel(f"iteration ({summary['dt_s']:.0f} s each)")
     ax.set_ylabel("mean P_ND")
     ax.set_ylim(0, summary["mean_p_initial"] * 1.05)
