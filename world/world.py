@@ -157,13 +157,7 @@ class World:
 
     def sense(self, vid: str) -> Stimuli:
         st = self.vessels[vid]
-        rx = self.positions[:, 0] - st.position[0]
-        ry = self.positions[:, 1] - st.position[1]
-        dist = np.hypot(rx, ry)
-        idx = np.flatnonzero(dist <= self.t_virtual)
-        rx, ry, dist = rx[idx], ry[idx], dist[idx]
-        bearing = np.degrees(np.arctan2(ry, rx))
-        dtheta = np.abs(np.mod(bearing - st.heading_deg + 180.0, 360.0) - 180.0)
+        idx, dist, bearing, dtheta = self._geometry(st, self.t_virtual, inclusive=True)
         se = self._se(st, bearing, dist, dtheta, idx)
         last = self.last_ping[vid] if self.sharing == "none" else self.last_ping_global
         others, other_ids = [], []
@@ -224,18 +218,28 @@ class World:
                                  self.depth_idx[idx])
         return base + directional_gain(dtheta, self.gain_table)
 
-    def _ping(self, vid: str) -> None:
-        st = self.vessels[vid]
+    def _geometry(self, st: VesselState, radius: float, inclusive: bool):
+        """(cells within ``radius`` of the vessel, their distance, bearing, dTHETA)."""
         rx = self.positions[:, 0] - st.position[0]
         ry = self.positions[:, 1] - st.position[1]
         dist = np.hypot(rx, ry)
-        idx = np.flatnonzero(dist < self.t_physical)
-        if idx.size == 0:
-            return
+        idx = np.flatnonzero(dist <= radius if inclusive else dist < radius)
         bearing = np.degrees(np.arctan2(ry[idx], rx[idx]))
         dtheta = np.abs(np.mod(bearing - st.heading_deg + 180.0, 360.0) - 180.0)
-        pd = self.pd_model(self._se(st, bearing, dist[idx], dtheta, idx))
+        return idx, dist[idx], bearing, dtheta
+
+    def ping_pd(self, st: VesselState) -> tuple[np.ndarray, np.ndarray]:
+        """(cells a ping from state ``st`` reaches (d < T_physical), their Pd); false
+        targets have Pd 0. What a ping would do, without doing it (planners predict with it)."""
+        idx, dist, bearing, dtheta = self._geometry(st, self.t_physical, inclusive=False)
+        pd = self.pd_model(self._se(st, bearing, dist, dtheta, idx))
         pd[self.rxss[idx]] = 0.0
+        return idx, pd
+
+    def _ping(self, vid: str) -> None:
+        idx, pd = self.ping_pd(self.vessels[vid])
+        if idx.size == 0:
+            return
         self.p_global[idx] = bayes_no_detection(self.p_global[idx], pd, self.pfa)
         self.p_view[vid][idx] = bayes_no_detection(self.p_view[vid][idx], pd, self.pfa)
         self.last_ping[vid][idx] = self.iteration

@@ -45,19 +45,11 @@ def candidate_states(world, vid: str, headings=HEADINGS_DEG) -> list[VesselState
 
 
 def ping_prediction(world, state: VesselState, p_map: np.ndarray):
-    """(reduction, cell indices, P' at them) of one ping from ``state`` on ``p_map``,
-    computed as :meth:`world.World._ping` does (same SE lookup, gain, Pd, false targets,
-    Bayes update)."""
-    rx = world.positions[:, 0] - state.position[0]
-    ry = world.positions[:, 1] - state.position[1]
-    dist = np.hypot(rx, ry)
-    idx = np.flatnonzero(dist < world.t_physical)
+    """(reduction, cell indices, P' at them) of one ping from ``state`` on ``p_map``:
+    the world's own :meth:`world.World.ping_pd` and Bayes update."""
+    idx, pd = world.ping_pd(state)
     if idx.size == 0:
         return 0.0, idx, np.zeros(0)
-    bearing = np.degrees(np.arctan2(ry[idx], rx[idx]))
-    dtheta = np.abs(np.mod(bearing - state.heading_deg + 180.0, 360.0) - 180.0)
-    pd = world.pd_model(world._se(state, bearing, dist[idx], dtheta, idx))
-    pd[world.rxss[idx]] = 0.0
     new = bayes_no_detection(p_map[idx], pd, world.pfa)
     return float((p_map[idx] - new).sum()), idx, new
 
