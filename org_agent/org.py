@@ -24,7 +24,7 @@ from org_agent.properties import EXTERNAL, INTERNAL, LONGTERM, REACTIVE, P, Prop
 from org_agent.rules import parse_rule, rule_text
 from org_agent.sensing import PEER_TYPE, SensedBatch, attention_focus, peer_batch
 from org_agent.symbols import PropertyObject
-from schemas.scenario import Scenario
+from schemas.scenario import SEED_LONGTERM_RULE, Scenario
 from world.physics import Move, VesselState
 
 __all__ = ["Org", "Decision"]
@@ -72,7 +72,12 @@ class Org:
         self.seed = scenario.run.seed if seed is None else int(seed)
         self.space = space
         o = self.spec
-        lt_extra = len(o.longterm_rules) + len(o.static_goals)
+        # a human pattern is followed however far its next waypoint lies: with static
+        # goals the seed's long-term rule (distance-free) joins the long-term rules
+        lt_rules = list(o.longterm_rules)
+        if o.static_goals and SEED_LONGTERM_RULE not in lt_rules:
+            lt_rules.append(SEED_LONGTERM_RULE)
+        lt_extra = len(lt_rules) + len(o.static_goals)
         separation = o.separation_rules if o.separation else []
         self.core = Core(space, o.max_rt_clusters + len(separation), o.max_lt_clusters + lt_extra,
                          o.expansion_threshold, o.expansion_decay, o.variant)
@@ -84,7 +89,7 @@ class Org:
             mo = parse_rule(text, space, PEER_TYPE, origin="instinct")
             mo.protected = True
             self.core.learn(mo, 0)
-        for text in o.longterm_rules:
+        for text in lt_rules:
             mo = parse_rule(text, space, EXTERNAL | LONGTERM, origin="rule")
             mo.protected = True
             self.core.learn(mo, 0)

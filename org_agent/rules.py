@@ -16,7 +16,10 @@ set's value times the property's upper range (the note in Instinct.m): ``prob IS
 large_pos`` is P_ND = 1, ``dtheta IS zero`` is 1.8 degrees. In an effect a derivative
 property takes a normalised value in [-1, 1] that is scaled by its range when applied.
 INTENT properties are effects that map to no motor function; they say what a rule is for.
-``instinct1``, ``instinct2`` and ``instinct3`` stand for the seed's three instincts.
+``instinct1``, ``instinct2`` and ``instinct3`` stand for the seed's three instincts;
+``instinct4`` is the designer's reduction instinct (not the seed's, docs/notes-search.md
+section 10): P_ND very large where the sonar's signal excess is 0 dB, the Pd = 0.5 range
+where Pd(SE) is steepest, so a step toward the cell gains the most detection probability.
 """
 
 from __future__ import annotations
@@ -36,6 +39,10 @@ INSTINCTS = {
     "instinct2": "IF prob IS large_pos AND dtheta IS zero THEN ddist IS large_neg INTENT dprob IS large_neg",
     "instinct3": ("IF prob IS large_pos AND dtheta IS zero AND dist IS t_physical "
                   "THEN ddist IS large_neg INTENT dprob IS large_neg"),
+    # the designer's (not the seed's): the expected reduction Pd x P_ND through the SIR
+    # property. SE = 0 is where Pd(SE) = Phi((SE + TS mean) / sigma) is steepest at the
+    # default TS mean 0: the cells whose detection a step toward them improves the most
+    "instinct4": "IF prob IS large_pos AND sir IS 0 THEN ddist IS large_neg INTENT dprob IS large_neg",
 }
 
 

@@ -236,6 +236,13 @@ SEPARATION_RULES = ["vessel: IF dist IS 0 THEN ddist IS large_pos",
                     "vessel: IF dist IS sweep_width THEN ddist IS zero"]
 
 
+#: the seed's long-term rule (LongTerm.m): a remembered goal of high P_ND attracts
+SEED_LONGTERM_RULE = "IF prob IS large_pos THEN ddist IS large_neg INTENT dprob IS large_neg"
+#: the designer's long-term rule: goals attract most just beyond the sensor's reach, so
+#: the nearer unfinished water is taken before the far (docs/notes-search.md section 10)
+LONGTERM_RULE = "IF prob IS large_pos AND dist IS t_physical THEN ddist IS large_neg INTENT dprob IS large_neg"
+
+
 class OrgSpec(_Model):
     """The ORG's parameters (SPEC sections 4-9)."""
 
@@ -265,12 +272,16 @@ class OrgSpec(_Model):
     separation_rules: list[str] = SEPARATION_RULES
     #: membership / reaction variants: "text" (default) or "listing" (SPEC section 12)
     variant: Literal["text", "listing"] = "text"
-    #: rules in the rule language of SPEC section 6
-    instincts: list[str] = ["instinct3"]
-    longterm_rules: list[str] = ["IF prob IS large_pos THEN ddist IS large_neg INTENT dprob IS large_neg"]
+    #: rules in the rule language of SPEC section 6. The defaults are the designer's
+    #: reduction instinct and long-term rule (docs/notes-search.md section 10); the
+    #: paper-fig scenarios pin the seed's (``instinct1``-``3``, SEED_LONGTERM_RULE)
+    instincts: list[str] = ["instinct4"]
+    longterm_rules: list[str] = [LONGTERM_RULE]
     #: static long-term goals: a human-defined pattern of waypoints (x, y, z), followed in
     #: order through the long-term rules; each is reached when the vessel passes within
-    #: ``waypoint_radius_m``, then the next attracts; after the last the ORG reacts again
+    #: ``waypoint_radius_m``, then the next attracts; after the last the ORG reacts again.
+    #: With a pattern, SEED_LONGTERM_RULE (no distance) joins the long-term rules, so a
+    #: waypoint attracts however far it lies
     static_goals: list[tuple[float, float, float]] = []
     waypoint_radius_m: float = Field(1000.0, gt=0)
 

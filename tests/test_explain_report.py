@@ -21,7 +21,7 @@ def _scenario(t_phys=3000.0, iterations=6, **extra):
     return Scenario.model_validate({
         "name": "tiny", "grid": {"size_m": [8000.0, 8000.0, 195.0]},
         "sensing": {"t_physical_m": t_phys, "t_virtual_m": 16000.0},
-        "run": {"iterations": iterations},
+        "run": {"iterations": iterations}, "org": {"instincts": ["instinct3"]},
         "vessels": [{"id": "v0", "start_m": [1000.0, 1000.0, 0.0], "heading_deg": 45.0}], **extra,
     })
 

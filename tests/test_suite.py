@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 
+from schemas.scenario import LONGTERM_RULE, SEED_LONGTERM_RULE
 from services.bench.suite import (Case, SuiteError, Variant, case_scenario, geomean, load_suite, run_suite,
                                   summarise)
 
@@ -160,6 +161,24 @@ def test_the_shipped_suite_declares_the_issue_cases():
     # one harbour: every vessel starts within 600 m of the first (500 m east, 500 m north)
     assert len(starts) == 3 and max(math.dist(starts[0], b) for b in starts) <= 600.0
     assert case_scenario(s.cases[names.index("paper-fig15-x3")]).vessels.__len__() == 3
+    # the ORG as shipped on the paper's worlds, whose files pin the seed's rules
+    fig15 = case_scenario(s.cases[names.index("paper-fig15")], org)
+    assert fig15.org.instincts == ["instinct4"] and fig15.org.longterm_rules == [LONGTERM_RULE]
+    assert fig15.sensing.t_physical_m == 6000.0 and fig15.vessels[0].start_m[:2] == (8000.0, 800.0)
+
+
+def test_org_defaults_replace_what_the_scenario_pins(tmp_path):
+    body = '[[cases]]\nname = "a"\nscenario = "paper-fig13"\n'
+    f = tmp_path / "s.toml"
+    f.write_text(body)
+    sc = case_scenario(load_suite(f).cases[0])
+    assert sc.org.instincts == ["instinct3"] and sc.org.longterm_rules == [SEED_LONGTERM_RULE]
+    f.write_text('org_defaults = ["org.instincts"]\n' + body)
+    sc = case_scenario(load_suite(f).cases[0])
+    assert sc.org.instincts == ["instinct4"] and sc.org.longterm_rules == [SEED_LONGTERM_RULE]
+    assert not sc.org.learn_constraints  # the rest of the file stands
+    f.write_text('org_defaults = ["org.instincts"]\n' + body + 'overrides = { "org.instincts" = ["instinct2"] }\n')
+    assert case_scenario(load_suite(f).cases[0]).org.instincts == ["instinct2"]  # overrides come after
 
 
 def test_the_held_out_suite_shares_no_case_with_the_shipped_one():
@@ -180,6 +199,9 @@ def test_the_held_out_suite_shares_no_case_with_the_shipped_one():
     ('[[cases]]\nname = "a"\nscenario = "paper-fig15"\noverrides = { "sensing.t_nothing" = 1 }\n', "t_nothing"),
     ('[[cases]]\nname = "a"\nscenario = "paper-fig15"\n[[cases]]\nname = "a"\nrandom_seed = 3\n', "twice"),
     ('seeds = []\n[[cases]]\nname = "a"\nscenario = "paper-fig15"\n', "seeds"),
+    ('org_defaults = ["org.nothing"]\n[[cases]]\nname = "a"\nscenario = "paper-fig15"\n', "org.nothing"),
+    ('org_defaults = ["nowhere.instincts"]\n[[cases]]\nname = "a"\nscenario = "paper-fig15"\n', "nowhere"),
+    ('org_defaults = "org.instincts"\n[[cases]]\nname = "a"\nscenario = "paper-fig15"\n', "org_defaults"),
 ])
 def test_a_broken_suite_names_the_file_and_the_entry(tmp_path, body, match):
     f = tmp_path / "broken.toml"

@@ -92,10 +92,13 @@ class Case:
     overrides: dict = field(default_factory=dict)
     in_geomean: bool = True
     base_dir: str = "."
+    #: scenario fields (dotted) that take the shipped defaults whatever the scenario file
+    #: says, before ``overrides`` (the suite's ``org_defaults``)
+    defaults: list = field(default_factory=list)
 
     def to_dict(self) -> dict:
         return {k: getattr(self, k) for k in ("name", "scenario", "random_seed", "agents", "seeds", "sharing",
-                                              "planners", "overrides", "in_geomean", "base_dir")}
+                                              "planners", "overrides", "in_geomean", "base_dir", "defaults")}
 
 
 @dataclass
@@ -140,7 +143,7 @@ def load_suite(path=None) -> Suite:
         raise SuiteError(f"{where}: cannot read: {e}") from None
     except tomllib.TOMLDecodeError as e:
         raise SuiteError(f"{where}: not valid TOML: {e}") from None
-    known = {"description", "seeds", "planners", "marks", "variants", "cases", "comparisons"}
+    known = {"description", "seeds", "planners", "marks", "variants", "cases", "comparisons", "org_defaults"}
     extra = set(data) - known
     if extra:
         raise SuiteError(f"{where}: unknown top-level key(s) {sorted(extra)}; known: {sorted(known)}")
@@ -164,6 +167,9 @@ def load_suite(path=None) -> Suite:
                              "or a variant declared under [variants]")
         if variants[name].params and variants[name].planner == "org":
             raise SuiteError(f"{where}: variants.{name}: the ORG takes scenario `overrides`, not `params`")
+    defaults = data.get("org_defaults", [])
+    if not isinstance(defaults, list) or not all(isinstance(k, str) for k in defaults):
+        raise SuiteError(f"{where}: org_defaults must be a list of dotted scenario fields, got {defaults!r}")
     marks = data.get("marks", [25, 50, 100])
     if not all(isinstance(m, int) and m >= 0 for m in marks):
         raise SuiteError(f"{where}: marks must be iteration numbers, got {marks!r}")
@@ -188,7 +194,8 @@ def load_suite(path=None) -> Suite:
             raise SuiteError(f"{here}: planners {unknown} are not among the suite's {list(variants)}")
         case = Case(c["name"], c.get("scenario"), c.get("random_seed"), c.get("agents"),
                     list(c.get("seeds", seeds)), c.get("sharing", "map"), list(c.get("planners", [])),
-                    _flatten(c.get("overrides", {})), bool(c.get("in_geomean", True)), str(path.parent))
+                    _flatten(c.get("overrides", {})), bool(c.get("in_geomean", True)), str(path.parent),
+                    list(defaults))
         try:
             case_scenario(case)
         except Exception as e:  # noqa: BLE001 - report any reason with the case's name
@@ -227,6 +234,26 @@ def _apply_overrides(sc, overrides: dict):
     return Scenario.model_validate(data)
 
 
+def _apply_defaults(sc, keys: list):
+    """``sc`` with the fields ``keys`` (dotted paths, e.g. ``org.instincts``) set to the
+    shipped defaults of their models."""
+    if not keys:
+        return sc
+    sc = sc.model_copy(deep=True)
+    for key in keys:
+        *path, name = key.split(".")
+        node = sc
+        for p in path:
+            node = getattr(node, p, None)
+            if node is None or not hasattr(type(node), "model_fields"):
+                raise ValueError(f"org_defaults {key!r}: {p!r} is not a section of the scenario")
+        fields = type(node).model_fields if hasattr(type(node), "model_fields") else {}
+        if not path or name not in fields:
+            raise ValueError(f"org_defaults {key!r}: no field {name!r} there")
+        setattr(node, name, fields[name].get_default(call_default_factory=True))
+    return type(sc).model_validate(sc.model_dump(mode="json"))
+
+
 def case_scenario(case: Case, variant: Variant | None = None):
     """The scenario a case runs (with the variant's overrides on top)."""
     from world.fleet import with_vessels
@@ -243,6 +270,7 @@ def case_scenario(case: Case, variant: Variant | None = None):
         sc = load_scenario(name)
     if case.agents:
         sc = with_vessels(sc, int(case.agents))
+    sc = _apply_defaults(sc, case.defaults)
     sc = _apply_overrides(sc, case.overrides)
     if variant is not None:
         sc = _apply_overrides(sc, variant.overrides)

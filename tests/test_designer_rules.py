@@ -1,0 +1,119 @@
+"""The designer's rules that are the shipped default (docs/notes-search.md section 10):
+instinct 4 on the SIR property and the long-term rule that prefers goals just beyond the
+sensor's reach. Memberships by hand from Eq. 2 (SPEC section 4): for a Gaussian column
+m_k = exp(-sigma ((u - v) / r)^2), r = max(|hi - v|, |lo - v|), sigma 5 for PROB and 20
+for the rest; both conditions' properties are active in the stimuli, so p_j = 1."""
+
+import math
+
+import numpy as np
+import pytest
+
+from org_agent.factory import make_org, space_for
+from org_agent.memory import Core
+from org_agent.properties import EXTERNAL, LONGTERM, N_PROPS, REACTIVE, P, PropertySpace
+from org_agent.rules import INSTINCTS, parse_rule
+from org_agent.symbols import StimulusBatch
+from schemas.scenario import LONGTERM_RULE, SEED_LONGTERM_RULE, OrgSpec, Scenario
+from world.scenarios import load_scenario
+from world.world import World
+
+
+def _scenario(**org):
+    return Scenario.model_validate({
+        "sensing": {"t_physical_m": 6000.0, "t_virtual_m": 16000.0}, "org": org,
+        "speculation": {"enabled": False},
+        "vessels": [{"id": "v0", "start_m": [8000.0, 8000.0, 0.0], "heading_deg": 90.0}]})
+
+
+def test_the_shipped_rules_are_instinct4_and_the_designers_longterm_rule():
+    assert OrgSpec().instincts == ["instinct4"] and OrgSpec().longterm_rules == [LONGTERM_RULE]
+    assert INSTINCTS["instinct4"] == "IF prob IS large_pos AND sir IS 0 THEN ddist IS large_neg INTENT dprob IS large_neg"
+    # the paper's scenarios reproduce the seed: its instinct and its long-term rule
+    for name in ("paper-fig8", "paper-fig13", "paper-fig15", "paper-fig16"):
+        sc = load_scenario(name)
+        assert sc.org.instincts[0] in ("instinct1", "instinct3") and sc.org.longterm_rules == [SEED_LONGTERM_RULE]
+
+
+def test_instinct4_membership_by_hand():
+    sc = _scenario()
+    w = World(sc)
+    space = space_for(sc, w.table)
+    c = PropertySpace.cols(P.SIR)
+    lo, hi = float(space.lo[c][0]), float(space.hi[c][0])
+    assert lo == pytest.approx(w.table.se_min + min(sc.sonar.directional_gain_db))
+    r_sir = max(abs(hi), abs(lo))  # the condition's value is 0 dB
+    core = Core(space)
+    core.learn(parse_rule("instinct4", space, EXTERNAL | REACTIVE, origin="instinct"), 0)
+    rows = [(1.0, 0.0), (0.8, -10.0), (1.0, 25.0), (0.5, 3.0)]  # (PROB, SE dB)
+    vals = np.zeros((len(rows), PropertySpace.n_cols))
+    active = np.zeros((len(rows), N_PROPS), dtype=bool)
+    active[:, [P.DIST, P.POS, P.PROB, P.ITER, P.DTHETA, P.SIR]] = True
+    for i, (p, se) in enumerate(rows):
+        vals[i, PropertySpace.cols(P.PROB)] = p
+        vals[i, c] = se
+        vals[i, PropertySpace.cols(P.DIST)] = 3000.0
+    r = core.react(StimulusBatch(EXTERNAL | REACTIVE, active, vals))
+    expect = [math.exp(-5.0 * (p - 1.0) ** 2) * math.exp(-20.0 * (se / r_sir) ** 2) for p, se in rows]
+    assert r.indicator == pytest.approx(expect, rel=1e-9)
+    assert expect[0] == 1.0 and expect[2] < expect[1]  # 25 dB over the threshold: far less than 10 dB under
+    ddist, ok = r.effect(P.DDIST)
+    assert ok.all() and ddist[:, 0] == pytest.approx([-1.0] * 4)  # one rule: its effect (Eq. 3)
+
+
+def test_the_org_attends_to_the_cells_instinct4_ranks_first():
+    """On a uniform prior the winners are the N cells with the largest by-hand membership:
+    those whose signal excess is nearest 0 dB, whatever their bearing."""
+    sc = _scenario(dynamic_lt_goals=False, relative_prob=False)
+    w = World(sc)
+    org = make_org(sc, w, "v0")
+    stim = w.sense("v0")
+    d = org.decide(stim)
+    c = PropertySpace.cols(P.SIR)
+    r_sir = max(abs(float(org.space.lo[c][0])), abs(float(org.space.hi[c][0])))
+    m = np.exp(-5.0 * (stim.prob - 1.0) ** 2) * np.exp(-20.0 * (stim.se / r_sir) ** 2)
+    n = sc.org.num_objects
+    assert d.winners.size == n
+    kth = np.sort(m)[-n]
+    assert set(stim.idx[m > kth + 1e-12]) <= set(d.winners.tolist())
+    assert np.all(m[np.isin(stim.idx, d.winners)] >= kth - 1e-12)
+    assert np.max(np.abs(stim.se[np.isin(stim.idx, d.winners)])) < np.median(np.abs(stim.se))
+
+
+def test_the_longterm_rule_prefers_goals_just_beyond_the_reach():
+    """A remembered goal 1 km beyond T_physical attracts; one at T_virtual does not: by
+    hand, exp(-20 ((d - Tp) / r)^2), r = max(Tv - Tp, Tp) = 10 km: exp(-0.2) = 0.819 at
+    7 km, exp(-20) ~ 2e-9 at 16 km, under the 0.1 at which goals attract."""
+    from org_agent.longterm import longterm_reaction, static_goal
+
+    sc = _scenario()
+    w = World(sc)
+    space = space_for(sc, w.table)
+    core = Core(space, 10, 5)
+    core.learn(parse_rule(LONGTERM_RULE, space, EXTERNAL | LONGTERM, origin="rule"), 0)
+    near, far = static_goal((8000.0, 8000.0 + 7000.0, 0.0)), static_goal((8000.0 + 16000.0, 8000.0, 0.0))
+    for g in (near, far):
+        g.origin = "goal"  # a remembered goal (not a waypoint of a pattern)
+        core.learn(g, 0)
+    v, n, trace = longterm_reaction(core, space, (8000.0, 8000.0), np.zeros(0), 0.1)
+    r = max(16000.0 - 6000.0, 6000.0)
+    m_near = math.exp(-20.0 * ((7000.0 - 6000.0) / r) ** 2)
+    assert m_near == pytest.approx(0.8187, abs=1e-4)
+    assert n == 1 and [m for _, m in trace] == pytest.approx([m_near])
+    assert v[0] == pytest.approx(0.0, abs=1e-9) and v[1] > 0  # toward the near goal (north), not the far (east)
+
+
+def test_a_waypoint_far_beyond_the_reach_still_attracts():
+    """With a pattern the seed's distance-free rule joins the long-term rules: a waypoint
+    15 km away (membership to the designer's rule exp(-20 (9 / 10)^2) ~ 9e-8, under 0.1)
+    is followed: the intended move points at it."""
+    sc = _scenario(static_goals=[[8000.0, 15500.0, 0.0]])
+    sc.vessels[0].start_m = (8000.0, 500.0, 0.0)
+    w = World(sc)
+    org = make_org(sc, w, "v0")
+    lt_rules = [row["rule"] for row in org.rule_base() if row["row"] == "lt" and "THEN" in row["rule"]]
+    assert len(lt_rules) == 2  # the designer's and the seed's
+    d = org.decide(w.sense("v0"))
+    assert d.lt_goals == 1
+    v = np.asarray(d.intended)
+    assert v[0] == pytest.approx(0.0, abs=1e-6) and v[1] > 0
