@@ -22,6 +22,7 @@ org/<run>/world/events           world -> all        EventMsg            rejecte
 org/<run>/world/frame            world -> viewers    ViewFrame           each recorded iteration
 org/<run>/world/frames           queryable on world  ViewFrame (many)    a viewer joins: every frame so far
 org/<run>/control/stop           launcher -> all     StopMsg             shutdown
+orgsearch/router/<zid>/alive     router (liveliness) (token)             while the router runs
 ===============================  ==================  ==================  ===========================
 
 ``world/frame`` is for viewers (``orgsearch view``): one message per iteration with the
@@ -29,6 +30,11 @@ P_ND map (a byte a cell) and the run-folder rows of that iteration (a few KiB fo
 paper-fig15); ``world/frames?since=N`` answers with one reply per frame from iteration
 ``N`` on (ask with consolidation NONE: the replies share one key), so a viewer that
 joins late draws the whole run.
+
+``orgsearch/router/<zid>/alive`` is the one key outside a run: each
+``orgsearch services router`` declares it (``<zid>`` its Zenoh id), so the world sees a
+router of another host go when the link to that host is cut (its vessels' tokens go with
+it) and pauses its clock instead of letting those vessels coast (docs/deploy.md).
 
 The world accepts on a vessel's key only a message whose ``sender`` is that vessel; on a
 secured router (:mod:`services.auth`) only that vessel's agent can put there at all.
@@ -42,7 +48,8 @@ from schemas import messages as m
 
 __all__ = ["KEYS", "VESSEL_LEAVES", "tick", "stimuli", "move", "filtered", "learned", "rules", "knowledge",
            "alive", "snapshot", "scenario", "events", "stop", "vessel_key", "all_vessels", "parse_vessel_key",
-           "valid_id", "world_alive", "rejected", "frame", "frames"]
+           "valid_id", "world_alive", "rejected", "frame", "frames", "router_alive", "ROUTERS_ALIVE",
+           "parse_router_key"]
 
 _ID = re.compile(m.ID_PATTERN)
 
@@ -87,6 +94,28 @@ def world_alive(run: str) -> str:
 
 def stop(run: str) -> str:
     return f"{_run(run)}/control/stop"
+
+
+#: every router's liveliness token (outside any run: a router serves several)
+ROUTERS_ALIVE = "orgsearch/router/*/alive"
+
+_ZID = re.compile(r"^[0-9a-f]{1,32}$")
+
+
+def router_alive(zid) -> str:
+    """``orgsearch/router/<zid>/alive``: the token of the router whose Zenoh id is ``zid``."""
+    z = str(zid)
+    if not _ZID.match(z):
+        raise ValueError(f"router id {z!r} is not a Zenoh id (1-32 hex digits)")
+    return f"orgsearch/router/{z}/alive"
+
+
+def parse_router_key(key: str) -> str | None:
+    """The Zenoh id of a router token's key, None for any other key."""
+    parts = str(key).split("/")
+    if len(parts) != 4 or parts[:2] != ["orgsearch", "router"] or parts[3] != "alive" or not _ZID.match(parts[2]):
+        return None
+    return parts[2]
 
 
 def vessel_key(run: str, vid: str, leaf: str) -> str:

@@ -169,7 +169,7 @@ def run_distributed(scenario, out_dir, seed: int | None = None, iterations: int 
     from schemas import keys
     from schemas.messages import StopMsg, Tick, WireError, from_wire, to_wire
     from services.auth import Bundle, agent_role
-    from services.router import free_port
+    from services.router import announce, free_port
     from services.zenoh_config import make_config
 
     out = Path(out_dir)
@@ -212,6 +212,7 @@ def run_distributed(scenario, out_dir, seed: int | None = None, iterations: int 
     logs = []
     bar = None
     session = zenoh.open(zconf)
+    router_token = None if connect else announce(session)  # the private router's token, as any router's
     try:
         ticks = []
         if progress:
@@ -325,6 +326,8 @@ def run_distributed(scenario, out_dir, seed: int | None = None, iterations: int 
         if bar is not None:
             bar.close()
             tick_sub.undeclare()
+        if router_token is not None:
+            router_token.undeclare()
         session.close()
         for f in logs:
             f.close()

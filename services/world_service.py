@@ -44,6 +44,17 @@ vessel whose token goes counts as gone only once the link has been up for
 :data:`LIVE_GRACE_S` since (after a router restart every token is withdrawn and
 declared again). The world declares its own token (``world/alive``); agents leave when
 it has been gone for long.
+
+Across hosts (a router a host, linked; docs/deploy.md) a cut between the world's host and
+another one leaves the world's own link up, but the other host's router token
+(``orgsearch/router/<zid>/alive``, :mod:`services.router`) goes together with the tokens
+of the vessels behind it. While such a router is missing (at most ``router_grace_s``)
+those vessels do not count as gone and the phase deadline pauses while the world waits
+for one of them, as for a lost link of its own; when the router is back, their tokens
+come back, the world sends its message again and the run goes on as an uninterrupted one
+(``router_lost`` / ``router_restored`` in events.jsonl). A router missing longer than
+``router_grace_s`` is given up (``router_given_up``): its vessels coast, and rejoin when
+they come back.
 """
 
 from __future__ import annotations
@@ -70,7 +81,7 @@ from world.physics import InvalidMove
 from world.sonar import build_sonar
 from world.world import World, WorldSnapshot
 
-__all__ = ["WorldService", "CHECKPOINT", "load_checkpoint"]
+__all__ = ["WorldService", "CHECKPOINT", "load_checkpoint", "ROUTER_GRACE_S"]
 
 log = logging.getLogger("orgsearch.world")
 
@@ -79,6 +90,8 @@ CHECKPOINT = "checkpoint.msgpack"
 RESEND_S = 1.0
 #: seconds a vessel's token must stay gone, with the world's link up, before it coasts
 LIVE_GRACE_S = 2.0
+#: seconds the clock waits, by default, for another host's router that went missing
+ROUTER_GRACE_S = 300.0
 #: the world's answers: leaf -> model
 _INBOUND = {"move": MoveMsg, "learned": LearnedMsg, "knowledge": KnowledgeMsg}
 
@@ -96,7 +109,7 @@ def load_checkpoint(out_dir, run: str) -> dict | None:
 class WorldService:
     def __init__(self, session, run: str, scenario, out_dir, sharing: str = "map", deadline_s: float = 60.0,
                  checkpoint_every: int = 10, start_timeout_s: float = 120.0, plots: bool = True, fresh: bool = False,
-                 pace_s: float = 0.0):
+                 pace_s: float = 0.0, router_grace_s: float = ROUTER_GRACE_S):
         self.z = session
         self.run_id = run
         self.sc = scenario
@@ -107,6 +120,9 @@ class WorldService:
         self.start_timeout_s = float(start_timeout_s)
         self.plots = plots
         self.pace_s = float(pace_s)  # minimum wall time of an iteration (demos, tests)
+        self.router_grace_s = float(router_grace_s)
+        if not self.router_grace_s >= 0:
+            raise ValueError(f"router grace must be at least 0 s, got {router_grace_s}")
         self.n_iter = scenario.run.iterations
         self.q = inbound.InboundQueue()
         self.table = build_sonar(scenario)
@@ -117,6 +133,8 @@ class WorldService:
         self.suspect: dict[str, float] = {}  # vessel -> when its token went (not yet gone)
         self.link_up = True
         self.link_back = 0.0  # monotonic time the link last came back
+        self.routers_missing: dict[str, float] = {}  # another host's router -> when its token went
+        self.routers_back = 0.0  # monotonic time the last missing router came back
         self._challenges: dict[str, str] = {}  # vessel -> challenge of the phase message it answers
         self._stims: dict = {}  # vessel -> the stimuli of this iteration
         self._ref_org = None
@@ -127,7 +145,7 @@ class WorldService:
         self.rule_bases: dict[str, list] = {}  # vessel -> Org.rule_base() last received
         self.wall_before = 0.0
         self.timing = {"messaging_s": 0.0, "speculation_s": 0.0, "world_compute_s": 0.0, "agent_compute_s": 0.0,
-                       "rounds": 0, "rejected": 0, "link_down_s": 0.0}
+                       "rounds": 0, "rejected": 0, "link_down_s": 0.0, "router_lost_s": 0.0}
         self.out.mkdir(parents=True, exist_ok=True)
         ck = None if fresh else load_checkpoint(self.out, run)
         if ck is not None:
@@ -155,6 +173,8 @@ class WorldService:
                 self._on_sample))
         decl.append(z.liveliness().declare_subscriber(
             keys.all_vessels(run, "alive"), lambda s: self.q.put(("live", str(s.key_expr), s.kind)), history=True))
+        decl.append(z.liveliness().declare_subscriber(
+            keys.ROUTERS_ALIVE, lambda s: self.q.put(("router", str(s.key_expr), s.kind)), history=True))
         decl.append(z.declare_subscriber(keys.stop(run), lambda s: self.q.put(("stop", str(s.key_expr),
                                                                                  s.payload.to_bytes()[:4096]))))
         decl.append(z.declare_queryable(keys.snapshot(run), self._on_snapshot_query))
@@ -258,6 +278,45 @@ class WorldService:
             self.suspect[vid] = time.monotonic()
         return vid
 
+    def _on_router(self, key: str, kind) -> None:
+        """Another host's router token came or went (the world's own router is its link)."""
+        import zenoh
+
+        zid = keys.parse_router_key(key)
+        if zid is None:
+            return
+        now = time.monotonic()
+        if kind == zenoh.SampleKind.PUT:
+            went = self.routers_missing.pop(zid, None)
+            if went is not None:
+                self.routers_back = now
+                log.warning("router %s back after %.1f s at iteration %d", zid, now - went, self.world.iteration)
+                self._event("router_restored", key=key, router=zid, after_s=round(now - went, 1))
+            return
+        try:
+            own = {str(z) for z in self.z.info.routers_zid()}
+        except Exception:  # noqa: BLE001 - a closing session
+            own = set()
+        if not own or zid in own or zid in self.routers_missing:
+            return  # the world's own router, or its own link went: the link pause covers it
+        self.routers_missing[zid] = now
+        log.warning("router %s lost at iteration %d: the vessels behind it wait (up to %.0f s)", zid,
+                    self.world.iteration, self.router_grace_s)
+        self._event("router_lost", key=key, router=zid)
+
+    def _routers_lost(self) -> bool:
+        """Is a router of another host missing (within its grace)? Gives up the ones
+        missing longer than ``router_grace_s``."""
+        if not self.routers_missing:
+            return False
+        now = time.monotonic()
+        for zid, t in sorted(self.routers_missing.items()):
+            if now - t >= self.router_grace_s:
+                del self.routers_missing[zid]
+                log.warning("router %s missing %.0f s: given up, the vessels behind it coast", zid, now - t)
+                self._event("router_given_up", key=keys.router_alive(zid), router=zid, after_s=round(now - t, 1))
+        return bool(self.routers_missing)
+
     def _check_link(self) -> bool:
         """Is the world's own link to a router up? Records the transitions."""
         try:
@@ -276,11 +335,13 @@ class WorldService:
         return up
 
     def _confirm_gone(self) -> set[str]:
-        """Vessels whose token has stayed gone LIVE_GRACE_S with the link up: they coast."""
-        if not self.suspect or not self._check_link():
+        """Vessels whose token has stayed gone LIVE_GRACE_S with the link up and no
+        other host's router missing: they coast."""
+        if not self.suspect or not self._check_link() or self._routers_lost():
             return set()
         now = time.monotonic()
-        gone = {v for v, t in self.suspect.items() if now - max(t, self.link_back) >= LIVE_GRACE_S}
+        gone = {v for v, t in self.suspect.items()
+                if now - max(t, self.link_back, self.routers_back) >= LIVE_GRACE_S}
         for vid in sorted(gone):
             del self.suspect[vid]
             self.live.discard(vid)
@@ -393,7 +454,10 @@ class WorldService:
         ``RESEND_S`` while it has not answered: a put can reach the router before a
         just-joined agent's subscription has reached this session, and is then lost.
         Agents answer a repeated message with their first answer, so results do not
-        depend on it; an identical repeated answer is ignored."""
+        depend on it; an identical repeated answer is ignored. A vessel whose token is
+        gone is not sent to (no one hears it) until the token is back, then at once."""
+        import zenoh
+
         self._phase = (phase, self.world.iteration, leaves)
         got: dict = {}
         payloads: dict = {}
@@ -408,6 +472,9 @@ class WorldService:
                     end += now - last
                     resend = now + 0.05
                     self.timing["link_down_s"] += now - last
+                elif self.suspect and self._routers_lost() and any(v in self.suspect for _, v in waiting):
+                    end += now - last  # ... and while a vessel it waits for is behind a lost router
+                    self.timing["router_lost_s"] += now - last
                 last = now
                 left = end - now
                 if left <= 0:
@@ -418,7 +485,7 @@ class WorldService:
                     continue
                 if now >= resend:
                     for vid in sorted({v for _, v in waiting}):
-                        if vid in sent and vid in self.live:
+                        if vid in sent and vid in self.live and vid not in self.suspect:  # a gone token: no one hears
                             self.z.put(*sent[vid])
                     resend = now + RESEND_S
                 try:
@@ -427,7 +494,11 @@ class WorldService:
                     continue
                 kind, key, data = item
                 if kind == "live":
-                    self._on_live(key, data)
+                    if self._on_live(key, data) in self.live and data == zenoh.SampleKind.PUT:
+                        resend = min(resend, now + 0.05)  # back (a cut link healed): send it again now
+                    continue
+                if kind == "router":
+                    self._on_router(key, data)
                     continue
                 if kind == "stop":
                     if self._check_stop(data):
@@ -463,6 +534,8 @@ class WorldService:
                 return
             if kind == "live":
                 self._on_live(key, data)
+            elif kind == "router":
+                self._on_router(key, data)
             elif kind == "stop":
                 if self._check_stop(data):
                     raise KeyboardInterrupt("stop message")
@@ -482,6 +555,8 @@ class WorldService:
                 continue
             if kind == "live":
                 self._on_live(key, data)
+            elif kind == "router":
+                self._on_router(key, data)
             elif kind == "stop" and self._check_stop(data):
                 raise KeyboardInterrupt("stop message")
         self.suspect.clear()

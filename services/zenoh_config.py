@@ -5,7 +5,10 @@ necessary here.
 - multicast scouting off: services only know the router they are told about;
 - clients retry the router quickly (``connect/retry`` is inserted as a whole object:
   after a router restart data resumes ~10 ms after it is back) and ``open()`` waits up
-  to ``connect/timeout_ms`` for a router instead of failing at once;
+  to ``connect/timeout_ms`` for a router instead of failing at once; a router linked to
+  another host's router (``connect/endpoints`` in router mode) retries that link with
+  the same schedule (the default took ~3 s to relink after a cut was restored), and its
+  ``open()`` does not wait for it;
 - a 2 s lease, so a frozen process's liveliness token goes within 2 s;
 - shared memory off: every payload goes over the link, so a long-lived router keeps no
   shared-memory segments of clients that came and went (its RSS and open files stay
@@ -65,8 +68,8 @@ def make_config(mode: str = "client", connect: list[str] | None = None, listen: 
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("transport/link/tx/lease", json.dumps(int(lease_ms)))
     conf.insert_json5("transport/shared_memory/enabled", "false")
+    conf.insert_json5("connect/retry", json.dumps(_RETRY))
     if mode != "router":
-        conf.insert_json5("connect/retry", json.dumps(_RETRY))
         conf.insert_json5("connect/timeout_ms", json.dumps(int(open_timeout_ms)))
     for c in cfg:
         key, sep, value = c.partition(":")

@@ -8,7 +8,7 @@ may publish, declare or hear.
   files of the router and of every role, written readable by their owner only.
 """
 
-from services.auth.acl import acl_config, agent_role, agent_roles, pack, roles_for
+from services.auth.acl import acl_config, agent_role, agent_roles, link_role, pack, roles_for
 from services.auth.bundle import MANIFEST, Bundle, private_dir, write_private
 
-__all__ = ["acl_config", "agent_role", "agent_roles", "pack", "roles_for", "Bundle", "MANIFEST", "private_dir", "write_private"]
+__all__ = ["acl_config", "agent_role", "agent_roles", "link_role", "pack", "roles_for", "Bundle", "MANIFEST", "private_dir", "write_private"]

@@ -18,6 +18,16 @@ TLS, also its certificate's common name (both must match). The roles:
   tokens (progress, shutdown).
 - ``viewer``: may only subscribe (data and tokens) under ``org/<run>/**`` and query the
   scenario and the frames so far; it can put, declare or answer nothing.
+- ``router-<name>`` (``links``, on the main router): the router of another host, linked
+  to this one; and on that router, the main router (``uplink``: its certificate's
+  common name ``router`` with TLS, else its Zenoh id; and the interface the link
+  leaves by, when known). A link carries whatever the
+  clients on either side were allowed, so it may put, declare and answer anything of
+  the runs (``org/<run>/**``) and the routers' tokens; each router still checks its own
+  clients, in and out, as above (docs/deploy.md).
+
+The world also hears the routers' tokens (``orgsearch/router/*/alive``): a router of
+another host that goes with the vessels behind it pauses the clock.
 
 Zenoh's ACL filters per message and direction at the router: ``ingress`` is what a
 session sends to the router, ``egress`` what the router forwards to it. Both are
@@ -27,9 +37,15 @@ denies is dropped at the router without an error at the sender.
 
 from __future__ import annotations
 
-__all__ = ["ROLES_FIXED", "agent_role", "agent_roles", "roles_for", "acl_config", "pack"]
+__all__ = ["ROLES_FIXED", "agent_role", "agent_roles", "roles_for", "acl_config", "pack", "link_role",
+           "ALL_MESSAGES", "UPLINK"]
 
 ROLES_FIXED = ("world", "launcher", "viewer")
+#: the subject of the main router on a linked router's access-control list
+UPLINK = "uplink"
+#: every message type Zenoh's access control filters
+ALL_MESSAGES = ("put", "delete", "declare_subscriber", "query", "reply", "declare_queryable", "liveliness_token",
+                "liveliness_query", "declare_liveliness_subscriber")
 
 _TO_AGENT = ("stimuli", "filtered", "rules")
 _FROM_AGENT = ("move", "learned", "knowledge")
@@ -74,6 +90,15 @@ def roles_for(vessels: list[str], groups=()) -> list[str]:
     return [*ROLES_FIXED, *agent_roles(vessels, groups)]
 
 
+def link_role(name: str) -> str:
+    """The user (and certificate common name) of the router of host ``name``."""
+    from schemas.keys import valid_id
+
+    if not valid_id(name):
+        raise ValueError(f"{name!r} is not a valid router name (letters, digits, '_' and '-')")
+    return f"router-{name}"
+
+
 def _grants(runs: list[str], vessels: list[str], groups=()) -> dict[str, list[tuple[str, tuple[str, ...], list[str]]]]:
     """role -> [(flow, messages, key expressions)]"""
 
@@ -84,6 +109,8 @@ def _grants(runs: list[str], vessels: list[str], groups=()) -> dict[str, list[tu
         vids = [vid] if isinstance(vid, str) else list(vid)
         return [key for v in vids for leaf in leaves for key in k(f"{{r}}/vessel/{v}/{leaf}")]
 
+    from schemas.keys import ROUTERS_ALIVE
+
     liveliness_sub = ("declare_liveliness_subscriber", "liveliness_query")
     g = {
         "world": [
@@ -92,11 +119,11 @@ def _grants(runs: list[str], vessels: list[str], groups=()) -> dict[str, list[tu
             ("ingress", ("declare_subscriber",), each(_FROM_AGENT) + k("{r}/control/stop")),
             ("ingress", ("declare_queryable", "reply"), k("{r}/world/snapshot") + k("{r}/world/scenario")
              + k("{r}/world/frames")),
-            ("ingress", liveliness_sub, each(("alive",))),
+            ("ingress", liveliness_sub, each(("alive",)) + [ROUTERS_ALIVE]),
             ("ingress", ("liveliness_token",), k("{r}/world/alive")),
             ("egress", ("put",), each(_FROM_AGENT) + k("{r}/control/stop")),
             ("egress", ("query",), k("{r}/world/snapshot") + k("{r}/world/scenario") + k("{r}/world/frames")),
-            ("egress", ("liveliness_token",), each(("alive",))),
+            ("egress", ("liveliness_token",), each(("alive",)) + [ROUTERS_ALIVE]),
         ],
         "launcher": [
             ("ingress", ("put",), k("{r}/control/stop")),
@@ -126,9 +153,22 @@ def _grants(runs: list[str], vessels: list[str], groups=()) -> dict[str, list[tu
     return g
 
 
-def acl_config(runs: list[str], vessels: list[str], tls: bool = False, groups=()) -> dict:
-    """The ``access_control`` section of the router's configuration; ``groups``: the
-    vessels of each agent process hosting several (a role each, :func:`agent_role`)."""
+def _link_grants(runs: list[str]) -> list[tuple[str, tuple[str, ...], list[str]]]:
+    from schemas.keys import ROUTERS_ALIVE
+
+    keys = [f"org/{r}/**" for r in runs] + [ROUTERS_ALIVE]
+    return [("ingress", ALL_MESSAGES, keys), ("egress", ALL_MESSAGES, keys)]
+
+
+def acl_config(runs: list[str], vessels: list[str], tls: bool = False, groups=(), links=(),
+               uplink: dict | None = None) -> dict:
+    """The ``access_control`` section of a router's configuration; ``groups``: the
+    vessels of each agent process hosting several (a role each, :func:`agent_role`);
+    ``links``: the names of the routers of other hosts that link to this one (subject
+    ``router-<name>``: its user name, and with TLS its certificate); ``uplink``: on such
+    a router, the main router's subject (``{"cert_common_names": ["router"]}`` or
+    ``{"zids": [...]}``, optionally with ``"interfaces"``: the main router sends no user
+    name over the link it accepts)."""
     from schemas.keys import valid_id
 
     for x in [*runs, *vessels]:
@@ -136,17 +176,32 @@ def acl_config(runs: list[str], vessels: list[str], tls: bool = False, groups=()
             raise ValueError(f"{x!r} is not a valid run or vessel id (letters, digits, '_' and '-')")
     if not runs:
         raise ValueError("an access-control list needs at least one run id")
+    grants = _grants(list(runs), list(vessels), groups)
+    names = {}
+    links = list(links)
+    if len(set(links)) != len(links):
+        raise ValueError(f"router names repeat: {links}")
+    for name in links:
+        grants[link_role(name)] = _link_grants(list(runs))
+    if uplink is not None:
+        if not set(uplink) & {"cert_common_names", "zids"} or set(uplink) - {"cert_common_names", "zids", "interfaces"}:
+            raise ValueError(f"the uplink subject is cert_common_names or zids (and interfaces), got {uplink}")
+        grants[UPLINK] = _link_grants(list(runs))
+        names[UPLINK] = dict(uplink)
     rules, subjects, policies = [], [], []
-    for role, grants in _grants(list(runs), list(vessels), groups).items():
+    for role, gs in grants.items():
         ids = []
-        for n, (flow, messages, key_exprs) in enumerate(grants):
+        for n, (flow, messages, key_exprs) in enumerate(gs):
             rid = f"{role}-{n}"
             rules.append({"id": rid, "permission": "allow", "flows": [flow], "messages": list(messages),
                           "key_exprs": key_exprs})
             ids.append(rid)
-        subject = {"id": role, "usernames": [role]}
-        if tls:
-            subject["cert_common_names"] = [role]
+        if role in names:
+            subject = {"id": role, **names[role]}
+        else:
+            subject = {"id": role, "usernames": [role]}
+            if tls:
+                subject["cert_common_names"] = [role]
         subjects.append(subject)
         policies.append({"id": role, "rules": ids, "subjects": [role]})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,

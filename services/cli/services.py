@@ -28,6 +28,7 @@ ENV = {
     "ORGSEARCH_UNTIL_ITERATION": ("world", "--until-iteration"),
     "ORGSEARCH_DEADLINE": ("world", "--deadline"),
     "ORGSEARCH_CHECKPOINT_EVERY": ("world", "--checkpoint-every"),
+    "ORGSEARCH_ROUTER_GRACE": ("world", "--router-grace"),
     "ORGSEARCH_VESSEL": ("agent", "--vessel"),
     "ORGSEARCH_VESSELS": ("agent", "--vessels"),
     "ORGSEARCH_WORKERS": ("agent", "--workers"),
@@ -82,11 +83,16 @@ def cmd_world(args) -> int:
     from services.cli.run import apply_until
 
     apply_until(sc, args)
+    for flag, v in (("--deadline", args.deadline), ("--router-grace", args.router_grace)):
+        if not v >= 0:
+            print(f"error: services world {flag} must be at least 0 s, got {v}", file=sys.stderr)
+            return 2
     try:
         with zenoh.open(config_from_args(args)) as session:
             svc = WorldService(session, args.run, sc, args.out, sharing=args.sharing, deadline_s=args.deadline,
                                checkpoint_every=args.checkpoint_every, start_timeout_s=args.start_timeout,
-                               plots=not args.no_plots, fresh=args.fresh, pace_s=args.pace)
+                               plots=not args.no_plots, fresh=args.fresh, pace_s=args.pace,
+                               router_grace_s=args.router_grace)
             s = svc.run()
         logging.getLogger("orgsearch.world").info("run %s done: mean P_ND %.4f -> %.4f", args.run,
                                                   s["mean_p_initial"], s["mean_p_final"])
@@ -138,7 +144,17 @@ def cmd_keys(args) -> int:
             from services.auth import pack
 
             groups += pack(vessels, args.agent_processes)
-        b = Bundle.generate(runs, vessels, tls=args.tls, hosts=args.host, groups=groups)
+        routers, interfaces = [], {}
+        for r in (r.strip() for a in args.router for r in a.split(",")):
+            if r:
+                name, _, iface = r.partition("=")
+                routers.append(name)
+                if iface:
+                    interfaces[name] = iface
+        if args.link and not args.link.startswith(f"{scheme}/"):
+            raise ValueError(f"--link {args.link} does not use {scheme} (--tls {'given' if args.tls else 'not given'})")
+        b = Bundle.generate(runs, vessels, tls=args.tls, hosts=args.host, groups=groups, routers=routers,
+                            link=args.link, interfaces=interfaces)
         files = b.write(args.out, listen=listen, connect=connect, paths_as=args.paths_as)
     except (ValueError, PermissionError) as e:
         print(f"error: {e}", file=sys.stderr)
@@ -147,6 +163,15 @@ def cmd_keys(args) -> int:
         print(f"{role:12s} {f}")
     print(f"(0600 files in a 0700 folder; runs {', '.join(runs)}; {'mutual TLS' if args.tls else 'user/password'}"
           f" + access control)")
+    if b.routers and not b.tls and set(b.interfaces) != set(b.routers):
+        print("warning: without --tls a router of another host knows the main router by its Zenoh id only, which a "
+              "client of that router could claim while the link is down: give its interface (--router NAME=IFACE) "
+              "or use --tls (docs/deploy.md)", file=sys.stderr)
+    if b.routers:
+        print(f"(router.json5 on the world's host, listening on {', '.join(listen)}; "
+              + "; ".join(f"router-{n}.json5 on host {n}" for n in b.routers)
+              + f", each listening on {', '.join(connect)} and linked to {b.link}; every client connects to "
+              f"{', '.join(connect)} on its own host: docs/deploy.md)")
     return 0
 
 
@@ -179,6 +204,9 @@ def add_subcommands(sub) -> None:
     w.add_argument("--deadline", type=float, default=_env("ORGSEARCH_DEADLINE", 60.0, float),
                    help="seconds a live vessel is waited for in each phase (default 60)")
     w.add_argument("--checkpoint-every", type=int, default=_env("ORGSEARCH_CHECKPOINT_EVERY", 10, int))
+    w.add_argument("--router-grace", type=float, default=_env("ORGSEARCH_ROUTER_GRACE", 300.0, float),
+                   help="seconds the clock waits for another host's router that went missing (a cut link) before "
+                        "the vessels behind it coast (default 300; docs/deploy.md)")
     w.add_argument("--start-timeout", type=float, default=120.0, help="seconds to wait for every vessel to join")
     w.add_argument("--pace", type=float, default=0.0, help="minimum seconds per iteration (demos, tests)")
     w.add_argument("--no-plots", action="store_true")
@@ -219,6 +247,14 @@ def add_subcommands(sub) -> None:
                    help="the endpoint the services connect to (default: the listen endpoint)")
     y.add_argument("--host", action="append", default=[],
                    help="a further name or address in the certificates (e.g. the router's host name)")
+    y.add_argument("--router", action="append", default=[], metavar="NAME[=IFACE]",
+                   help="also the configuration of the router of another host, linked to the main one "
+                        "(router-NAME.json5; repeatable or comma-separated); IFACE: the network interface of that host "
+                        "its link leaves by (without --tls the only proof that the link is the main router's; "
+                        "docs/deploy.md)")
+    y.add_argument("--link", default=None, metavar="ENDPOINT",
+                   help="with --router: the main router's endpoint those routers connect to, on the hosts' "
+                        "network (one of its --listen endpoints, e.g. tcp/10.0.0.1:7448)")
     y.add_argument("--paths-as", default=None, metavar="DIR",
                    help="write file paths as the services will see this folder (e.g. /keys in containers)")
     y.set_defaults(func=cmd_keys)

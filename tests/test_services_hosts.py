@@ -1,0 +1,221 @@
+"""Across hosts, for real on this machine: two network namespaces (hosts ``a`` and ``b``)
+joined by a veth pair, addresses only on that pair and loopback, a secured router in each
+(the one of ``b`` linked to the one of ``a`` over the pair, with its own credentials),
+the world on ``a`` and the agents on ``b``, each service on its own host's loopback
+(tests/hosts_harness.py). Skipped, with the reason, where namespaces cannot be made.
+
+Answers are known independently: the in-process run of the same scenario and seed.
+
+- the run over both hosts is the local run (user/password, and mutual TLS);
+- the link cut for 10 s mid-run and restored: the world's clock waits (the router of
+  ``b`` and the vessels' tokens went with the link) and the run is the local run, every
+  iteration of every vessel decided, none coasted;
+- a router of ``b`` without the link's credentials is refused: nothing of ``b`` reaches
+  ``a``; with them the same probes get through;
+- without TLS the router of ``b`` knows the main router by its Zenoh id and the
+  interface of the link: a client of ``b`` that claims that id (while the link is down)
+  is still only the agent it authenticated as; by the id alone it would pass.
+"""
+
+import json
+import time
+
+import pytest
+
+from hosts_harness import Hosts, netns_unavailable, wait_line
+from schemas import keys
+from zenoh_harness import comparable, local_summary, scenario_file
+
+pytestmark = pytest.mark.service
+
+_WHY = netns_unavailable()
+if _WHY:
+    pytestmark = [pytest.mark.service, pytest.mark.skip(reason=_WHY)]
+
+VESSELS = ["v0", "v1"]
+ITERATIONS = 30
+
+
+@pytest.fixture
+def hosts(tmp_path):
+    h = Hosts(tmp_path)
+    try:
+        yield h
+    finally:
+        h.close()
+
+
+@pytest.fixture(scope="module")
+def local(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("local")
+    sc, f = scenario_file(tmp, len(VESSELS), ITERATIONS)
+    return sc, f, local_summary(sc, tmp / "run"), tmp / "run"
+
+
+def _ports(h: Hosts) -> tuple[int, int]:
+    """(the routers' loopback port, the main router's port on the pair): high, per test."""
+    base = 20000 + (int(h.ns["a"].rsplit("-", 2)[1]) * 13 + int(h.ns["a"].rsplit("-", 1)[1]) * 2) % 40000
+    return base, base + 1
+
+
+def _keys(h: Hosts, run: str, tls: bool = False, interface: bool = True, name: str = "keys"):
+    """``orgsearch services keys --router b[=IFACE] --link ...``: the main router on
+    loopback and on the pair, the router of ``b`` on its loopback, linked."""
+    from services.cli import main
+
+    scheme = "tls" if tls else "tcp"
+    port, link_port = _ports(h)
+    local_ep, link = f"{scheme}/127.0.0.1:{port}", f"{scheme}/{h.addr['a']}:{link_port}"
+    d = h.tmp / name
+    router = "b" + (f"={h.veth['b']}" if interface else "")
+    assert main(["services", "keys", "--run", run, "--vessels", ",".join(VESSELS), "--out", str(d),
+                 "--listen", local_ep, "--listen", link, "--connect", local_ep, "--router", router, "--link", link,
+                 *(["--tls"] if tls else [])]) == 0
+    return d
+
+
+def _fleet(h: Hosts, run: str, scenario, out, *world_args: str, tls: bool = False):
+    """Routers on both hosts, the world on ``a``, the agents on ``b``, a tick probe on ``a``."""
+    d = _keys(h, run, tls)
+    h.service("a", "router-a", "router", "--config", str(d / "router.json5"))
+    h.service("b", "router-b", "router", "--config", str(d / "router-b.json5"))
+    time.sleep(1.0)
+    ticks = h.probe("a", "ticks", "sub", keys.tick(run), "--config", str(d / "viewer.json5"))
+    wait_line(ticks, lambda r: r.get("ready"), timeout=30)
+    h.service("a", "world", "world", "--run", run, "--scenario", str(scenario), "--out", str(out), "--no-plots",
+              "--config", str(d / "world.json5"), *world_args)
+    for v in VESSELS:
+        h.service("b", f"agent-{v}", "agent", "--run", run, "--vessel", v, "--config", str(d / f"agent-{v}.json5"))
+    return d, ticks
+
+
+def _events(out):
+    return [json.loads(line) for line in (out / "events.jsonl").read_text().splitlines()]
+
+
+def _same_run(out, local_out, summary_local):
+    summary = json.loads((out / "summary.json").read_text())
+    assert comparable(summary) == comparable(summary_local)
+    for f in ("trajectory.jsonl", "decisions.jsonl", "rules.jsonl", "rulebase.json"):
+        assert (out / f).read_text() == (local_out / f).read_text(), f
+    assert summary["coasted_iterations"] == {v: [] for v in VESSELS}
+    rows = [json.loads(line) for line in (out / "trajectory.jsonl").read_text().splitlines()]
+    for v in VESSELS:  # every iteration of every vessel, decided by its agent
+        mine = [r for r in rows if r["vessel"] == v]
+        assert [r["iteration"] for r in mine] == list(range(1, ITERATIONS + 1)) and not any(r["coasted"] for r in mine)
+    return summary
+
+
+@pytest.mark.parametrize("tls", [False, True], ids=["usrpwd", "mtls"])
+def test_a_run_over_two_hosts_is_the_local_run(hosts, tmp_path, local, tls):
+    sc, f, summary_local, local_out = local
+    h = hosts
+    # each host has loopback and its end of the pair, nothing else
+    assert h.addresses("a") == sorted(["127.0.0.1/8", f"{h.addr['a']}/30"])
+    assert h.addresses("b") == sorted(["127.0.0.1/8", f"{h.addr['b']}/30"])
+    out = tmp_path / "run"
+    _fleet(h, "hosts1", f, out, tls=tls)
+    assert h.procs["world"].wait(timeout=90) == 0, h.log("world")[-3000:]
+    _same_run(out, local_out, summary_local)
+    names = [e["event"] for e in _events(out)]
+    assert not {"vessel_gone", "late", "router_lost", "link_lost"} & set(names), names
+    for v in VESSELS:  # the agents left on the world's done tick
+        assert h.procs[f"agent-{v}"].wait(timeout=30) == 0
+
+
+def test_the_link_cut_for_10_s_loses_no_iteration(hosts, tmp_path, local):
+    sc, f, summary_local, local_out = local
+    h = hosts
+    out = tmp_path / "run"
+    cut_at = 8
+    _, ticks = _fleet(h, "hosts2", f, out, "--pace", "0.2")
+    seen = []
+    row = wait_line(ticks, lambda r: seen.append(r) or (r.get("phase") == "stimuli" and r["iteration"] >= cut_at),
+                    timeout=90)
+    t_cut = time.time()
+    h.link(False)
+    time.sleep(10.0)
+    h.link(True)
+    t_back = time.time()
+    assert h.procs["world"].wait(timeout=90) == 0, h.log("world")[-3000:]
+    while not ticks.empty():
+        seen.append(ticks.get())
+    summary = _same_run(out, local_out, summary_local)
+    events = _events(out)
+    names = [e["event"] for e in events]
+    assert not {"vessel_gone", "late", "vessel_rejoined", "link_lost"} & set(names), names
+    lost = [e for e in events if e["event"] == "router_lost"]
+    back = [e for e in events if e["event"] == "router_restored"]
+    assert len(lost) == len(back) == 1, names
+    assert cut_at <= lost[0]["iteration"] == back[0]["iteration"] <= cut_at + 1
+    # the clock waited: no iteration started while the link was down, and one did soon after
+    starts = [(r["t"], r["iteration"]) for r in seen if r.get("phase") == "stimuli"]
+    during = [it for t, it in starts if t_cut + 0.5 < t < t_back]
+    assert not during, during
+    gap = max(b[0] - a[0] for a, b in zip(starts, starts[1:]))
+    resumed = min(t for t, it in starts if t > t_back) - t_back
+    timing = json.loads((out / "timing.json").read_text())
+    print(f"\ncut at iteration {row['iteration']} for {t_back - t_cut:.1f} s; longest gap between iterations "
+          f"{gap:.1f} s; next iteration {resumed:.2f} s after the link came back; router missing "
+          f"{back[0]['detail']['after_s']} s (lost {t_cut + 10.0 - back[0]['detail']['after_s'] - t_cut:.1f} s "
+          f"after the cut, roughly); clock paused {timing['router_lost_s']:.1f} s; wall {summary['wall_s']:.1f} s")
+    assert 9.5 <= gap <= 10.0 + 8.0
+    assert resumed < 5.0
+    assert 5.0 <= back[0]["detail"]["after_s"] <= 10.5
+    assert timing["router_lost_s"] >= 5.0 and timing["link_down_s"] == 0.0
+
+
+def test_a_router_without_the_links_credentials_is_refused(hosts, tmp_path):
+    h = hosts
+    run = "hosts3"
+    d = _keys(h, run)
+    good = json.loads((d / "router-b.json5").read_text())
+    bad = {"no-user": dict(good["transport"]["auth"]["usrpwd"], user=None, password=None),
+           "wrong-password": dict(good["transport"]["auth"]["usrpwd"], password="not-the-password")}
+    h.service("a", "router-a", "router", "--config", str(d / "router.json5"))
+    moves = h.probe("a", "world-probe", "sub", keys.all_vessels(run, "move"), "--config", str(d / "world.json5"))
+    wait_line(moves, lambda r: r.get("ready"), timeout=30)
+    for name, usrpwd in bad.items():
+        conf = json.loads(json.dumps(good))
+        conf["transport"]["auth"]["usrpwd"] = {k: v for k, v in usrpwd.items() if v is not None}
+        (d / f"{name}.json5").write_text(json.dumps(conf))
+        h.service("b", name, "router", "--config", str(d / f"{name}.json5"))
+        h.probe("b", f"put-{name}", "put", keys.move(run, "v0"), "--config", str(d / "agent-v0.json5"))
+        with pytest.raises(TimeoutError):
+            wait_line(moves, lambda r: "key" in r, timeout=5.0)
+        h.stop(f"put-{name}")
+        h.stop(name)
+    h.service("b", "router-b", "router", "--config", str(d / "router-b.json5"))
+    h.probe("b", "put-good", "put", keys.move(run, "v0"), "--config", str(d / "agent-v0.json5"))
+    got = wait_line(moves, lambda r: "key" in r, timeout=20.0)
+    assert got["key"] == keys.move(run, "v0")
+
+
+def test_without_tls_the_link_interface_keeps_a_client_from_posing_as_the_main_router(hosts):
+    """No main router at all (the link down): a client of ``b`` with agent-v0's credentials
+    and the main router's Zenoh id puts on v1's stimuli; agent-v1 on ``b`` listens."""
+    from services.auth import Bundle  # noqa: F401 - the keys come from the CLI
+
+    h = hosts
+    run = "hosts4"
+    got = {}
+    for interface in (True, False):
+        d = _keys(h, run, interface=interface, name=f"keys-{interface}")
+        bundle = json.loads((d / "bundle.json").read_text())
+        spoof = json.loads((d / "agent-v0.json5").read_text())
+        spoof["id"] = bundle["zids"]["router"]
+        (d / "spoof.json5").write_text(json.dumps(spoof))
+        router = h.service("b", f"router-b-{interface}", "router", "--config", str(d / "router-b.json5"))
+        time.sleep(1.0)
+        stim = h.probe("b", f"v1-{interface}", "sub", keys.stimuli(run, "v1"), "--config", str(d / "agent-v1.json5"))
+        wait_line(stim, lambda r: r.get("ready"), timeout=30)
+        h.probe("b", f"spoof-{interface}", "put", keys.stimuli(run, "v1"), "--config", str(d / "spoof.json5"))
+        try:
+            wait_line(stim, lambda r: "key" in r, timeout=5.0)
+            got[interface] = True
+        except TimeoutError:
+            got[interface] = False
+        for name in (f"spoof-{interface}", f"v1-{interface}", f"router-b-{interface}"):
+            h.stop(name)
+        assert router.poll() is not None
+    assert got == {True: False, False: True}
