@@ -21,6 +21,10 @@ that dies is started again with the same vessels (they rejoin). It follows the w
 folder it stops the agents (stop message, then SIGINT, then SIGKILL) and closes the
 router. Each process logs to ``<out>/logs/``.
 
+With ``remote_vessels`` (and ``connect``) the agents of those vessels run on other hosts,
+behind their own routers linked to this one (docs/deploy.md): the launcher starts none for
+them, the world waits for them to join, and the stop at the end reaches them too.
+
 With ``view_port`` it also starts ``orgsearch view`` for the run (the ``viewer`` role's
 credentials of the run's bundle: it can subscribe and query, never put) on
 ``view_host:view_port``; with ``view_linger`` the page stays, and the router with it,
@@ -94,6 +98,7 @@ def agent_groups(vessels: list[str], agent_processes: int | None = None, keys_di
             groups = json.loads((Path(keys_dir) / "bundle.json").read_text()).get("groups") or []
         except (OSError, ValueError):
             groups = []
+        groups = [g for g in groups if set(g) <= set(vessels)]  # e.g. the vessels of this host only
         covered = [v for g in groups for v in g]
         if groups and sorted(covered) == sorted(vessels) and len(set(covered)) == len(covered):
             return [list(g) for g in groups]
@@ -155,11 +160,12 @@ def run_distributed(scenario, out_dir, seed: int | None = None, iterations: int 
                     zenoh_config: str | None = None, cfg: list[str] = (), keys_dir: str | None = None,
                     procs_out: dict | None = None, view_port: int | None = None, view_host: str = "127.0.0.1",
                     view_linger: bool = False, on_summary=None, agent_processes: int | None = None,
-                    restart_agents: bool = False, pace_s: float = 0.0) -> dict:
+                    restart_agents: bool = False, pace_s: float = 0.0, remote_vessels=()) -> dict:
     """Run the search as world + agent processes over Zenoh; returns summary.json.
     ``agent_processes``: how many agent processes host the vessels (module docstring);
     ``restart_agents``: start a dead agent process again with its vessels; ``pace_s``:
-    the world's minimum seconds per iteration (tests, demos).
+    the world's minimum seconds per iteration (tests, demos); ``remote_vessels``: vessels
+    whose agents run elsewhere (needs ``connect``).
     ``procs_out``: filled with name -> Popen of every process started (benches).
     ``view_port``: also serve the live page there (0: a free port; the URL is printed
     on stderr); ``view_linger``: keep it after the run until Ctrl-C, once
@@ -184,7 +190,15 @@ def run_distributed(scenario, out_dir, seed: int | None = None, iterations: int 
         view_port = _check_port(view_host, view_port)
     tmp = tempfile.TemporaryDirectory(prefix="orgsearch-")  # 0700, removed at the end
     vessels = [v.id for v in sc.vessels]
-    groups = agent_groups(vessels, agent_processes, keys_dir if connect else None)
+    remote = list(remote_vessels)
+    if remote and not connect:
+        raise ValueError("agents on other hosts need a router they can reach: give --connect (docs/deploy.md)")
+    unknown = sorted(set(remote) - set(vessels))
+    if unknown:
+        raise ValueError(f"--remote-vessels {','.join(unknown)}: no such vessel in the run (vessels: "
+                         f"{','.join(vessels)})")
+    here = [v for v in vessels if v not in remote]
+    groups = agent_groups(here, agent_processes, keys_dir if connect else None) if here else []
     child_cfg = [a for c in cfg for a in ("--cfg", c)]
     role_args: dict[str, list[str]] = {}
     if connect:

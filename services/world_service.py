@@ -91,7 +91,7 @@ RESEND_S = 1.0
 #: seconds a vessel's token must stay gone, with the world's link up, before it coasts
 LIVE_GRACE_S = 2.0
 #: seconds the clock waits, by default, for another host's router that went missing
-ROUTER_GRACE_S = 300.0
+ROUTER_GRACE_S = 60.0
 #: the world's answers: leaf -> model
 _INBOUND = {"move": MoveMsg, "learned": LearnedMsg, "knowledge": KnowledgeMsg}
 

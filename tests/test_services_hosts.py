@@ -6,10 +6,13 @@ the world on ``a`` and the agents on ``b``, each service on its own host's loopb
 
 Answers are known independently: the in-process run of the same scenario and seed.
 
-- the run over both hosts is the local run (user/password, and mutual TLS);
+- the run over both hosts is the local run (user/password with ``orgsearch run
+  --remote-vessels`` on ``a``, and mutual TLS with the services one by one);
 - the link cut for 10 s mid-run and restored: the world's clock waits (the router of
   ``b`` and the vessels' tokens went with the link) and the run is the local run, every
   iteration of every vessel decided, none coasted;
+- a cut longer than the world's ``--router-grace``: the vessels behind the lost router
+  coast from then on and rejoin (with their stored ORG state) once the link is back;
 - a router of ``b`` without the link's credentials is refused: nothing of ``b`` reaches
   ``a``; with them the same probes get through;
 - without TLS the router of ``b`` knows the main router by its Zenoh id and the
@@ -74,16 +77,23 @@ def _keys(h: Hosts, run: str, tls: bool = False, interface: bool = True, name: s
     return d
 
 
-def _fleet(h: Hosts, run: str, scenario, out, *world_args: str, tls: bool = False):
-    """Routers on both hosts, the world on ``a``, the agents on ``b``, a tick probe on ``a``."""
+def _fleet(h: Hosts, run: str, scenario, out, *world_args: str, tls: bool = False, launcher: bool = False):
+    """Routers on both hosts, the world on ``a`` (``launcher``: started by ``orgsearch run
+    --remote-vessels``, as process ``world``), the agents on ``b``, a tick probe on ``a``."""
     d = _keys(h, run, tls)
     h.service("a", "router-a", "router", "--config", str(d / "router.json5"))
     h.service("b", "router-b", "router", "--config", str(d / "router-b.json5"))
     time.sleep(1.0)
     ticks = h.probe("a", "ticks", "sub", keys.tick(run), "--config", str(d / "viewer.json5"))
     wait_line(ticks, lambda r: r.get("ready"), timeout=30)
-    h.service("a", "world", "world", "--run", run, "--scenario", str(scenario), "--out", str(out), "--no-plots",
-              "--config", str(d / "world.json5"), *world_args)
+    if launcher:
+        port, _ = _ports(h)
+        h.start("a", "world", ["-m", "services.cli", "run", "--scenario", str(scenario), "--out", str(out),
+                               "--connect", f"tcp/127.0.0.1:{port}", "--keys", str(d), "--run-id", run,
+                               "--remote-vessels", ",".join(VESSELS), "--quiet", *world_args])
+    else:
+        h.service("a", "world", "world", "--run", run, "--scenario", str(scenario), "--out", str(out),
+                  "--no-plots", "--config", str(d / "world.json5"), *world_args)
     for v in VESSELS:
         h.service("b", f"agent-{v}", "agent", "--run", run, "--vessel", v, "--config", str(d / f"agent-{v}.json5"))
     return d, ticks
@@ -106,15 +116,15 @@ def _same_run(out, local_out, summary_local):
     return summary
 
 
-@pytest.mark.parametrize("tls", [False, True], ids=["usrpwd", "mtls"])
-def test_a_run_over_two_hosts_is_the_local_run(hosts, tmp_path, local, tls):
+@pytest.mark.parametrize("tls,launcher", [(False, True), (True, False)], ids=["usrpwd-run", "mtls-services"])
+def test_a_run_over_two_hosts_is_the_local_run(hosts, tmp_path, local, tls, launcher):
     sc, f, summary_local, local_out = local
     h = hosts
     # each host has loopback and its end of the pair, nothing else
     assert h.addresses("a") == sorted(["127.0.0.1/8", f"{h.addr['a']}/30"])
     assert h.addresses("b") == sorted(["127.0.0.1/8", f"{h.addr['b']}/30"])
     out = tmp_path / "run"
-    _fleet(h, "hosts1", f, out, tls=tls)
+    _fleet(h, "hosts1", f, out, tls=tls, launcher=launcher)
     assert h.procs["world"].wait(timeout=90) == 0, h.log("world")[-3000:]
     _same_run(out, local_out, summary_local)
     names = [e["event"] for e in _events(out)]
@@ -163,6 +173,42 @@ def test_the_link_cut_for_10_s_loses_no_iteration(hosts, tmp_path, local):
     assert resumed < 5.0
     assert 5.0 <= back[0]["detail"]["after_s"] <= 10.5
     assert timing["router_lost_s"] >= 5.0 and timing["link_down_s"] == 0.0
+
+
+def test_a_cut_longer_than_the_router_grace_coasts_the_vessels_behind_it_until_they_rejoin(hosts, tmp_path):
+    h = hosts
+    n = 36
+    sc, f = scenario_file(tmp_path, len(VESSELS), n)
+    out = tmp_path / "run"
+    _, ticks = _fleet(h, "hosts5", f, out, "--pace", "0.3", "--router-grace", "3")
+    row = wait_line(ticks, lambda r: r.get("phase") == "stimuli" and r["iteration"] >= 6, timeout=90)
+    h.link(False)
+    time.sleep(10.0)
+    h.link(True)
+    assert h.procs["world"].wait(timeout=120) == 0, h.log("world")[-3000:]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["iterations"] == n
+    events = _events(out)
+    names = [e["event"] for e in events]
+    assert names.count("router_lost") == names.count("router_given_up") == 1, names
+    lost, given_up = (next(e for e in events if e["event"] == k) for k in ("router_lost", "router_given_up"))
+    assert 3.0 <= given_up["detail"]["after_s"] < 4.0
+    gone = {e["vessel"]: e["iteration"] for e in events if e["event"] == "vessel_gone"}
+    back = {e["vessel"]: e["iteration"] for e in events if e["event"] == "vessel_rejoined"}
+    assert set(gone) == set(back) == set(VESSELS), names
+    rows = [json.loads(line) for line in (out / "trajectory.jsonl").read_text().splitlines()]
+    for v in VESSELS:
+        coasted = summary["coasted_iterations"][v]
+        # contiguous, from the step after the one it was lost in (or the next, if its move of
+        # that step was in before the cut) until it answered again; none before or after
+        assert coasted and coasted == list(range(coasted[0], coasted[-1] + 1))
+        assert row["iteration"] <= lost["iteration"] == gone[v] and coasted[0] in (gone[v] + 1, gone[v] + 2)
+        assert back[v] <= coasted[-1] <= back[v] + 1
+        assert coasted[-1] < n
+        mine = {r["iteration"]: r["coasted"] for r in rows if r["vessel"] == v}
+        assert sorted(mine) == list(range(1, n + 1)) and [i for i in mine if mine[i]] == coasted
+    print(f"\nrouter given up {given_up['detail']['after_s']} s after it went; coasted "
+          f"{ {v: (c[0], c[-1]) for v, c in summary['coasted_iterations'].items()} }")
 
 
 def test_a_router_without_the_links_credentials_is_refused(hosts, tmp_path):

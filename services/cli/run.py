@@ -73,6 +73,9 @@ def add_subcommands(sub) -> None:
                    help="over Zenoh: host the vessels in N agent processes, contiguous groups (default: as many as "
                         "cores; N >= the vessels: one process per vessel; with --keys: the groups the keys were made "
                         "for)")
+    p.add_argument("--remote-vessels", default=None, metavar="V0,V1,...",
+                   help="with --connect: these vessels' agents run on other hosts (behind their own routers, linked "
+                        "to this one; docs/deploy.md): start none here, wait for them to join")
     p.add_argument("--restart-agents", action="store_true",
                    help="over Zenoh: start an agent process that dies again, with its vessels (they rejoin)")
     p.add_argument("--json", action="store_true", help="print summary.json")
@@ -143,8 +146,15 @@ def cmd_run(args) -> int:
         if args.agent_processes is not None and args.agent_processes < 1:
             print(f"error: --agent-processes must be at least 1, got {args.agent_processes}", file=sys.stderr)
             return 2
-        if (args.keys or args.config) and not args.connect:
-            print("error: --keys and --config are for joining a router: give --connect ENDPOINT too", file=sys.stderr)
+        if (args.keys or args.config or args.remote_vessels) and not args.connect:
+            print("error: --keys, --config and --remote-vessels are for joining a router: give --connect ENDPOINT too",
+                  file=sys.stderr)
+            return 2
+        remote = [v.strip() for v in (args.remote_vessels or "").split(",") if v.strip()]
+        unknown = sorted(set(remote) - {v.id for v in sc.vessels})
+        if unknown:
+            print(f"error: --remote-vessels {','.join(unknown)}: no such vessel in the run (vessels: "
+                  f"{','.join(v.id for v in sc.vessels)})", file=sys.stderr)
             return 2
         run_id = args.run_id
         if args.keys and run_id is None:
@@ -163,7 +173,8 @@ def cmd_run(args) -> int:
                                       secure=not args.insecure, tls=args.tls, zenoh_config=args.config, cfg=args.cfg,
                                       keys_dir=args.keys, view_port=args.view, view_host=args.view_host,
                                       view_linger=args.view is not None, on_summary=on_summary,
-                                      agent_processes=args.agent_processes, restart_agents=args.restart_agents)
+                                      agent_processes=args.agent_processes, restart_agents=args.restart_agents,
+                                      remote_vessels=remote)
         except (OSError, FileNotFoundError) as e:
             print(f"error: {e}", file=sys.stderr)
             return 2

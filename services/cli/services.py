@@ -204,9 +204,9 @@ def add_subcommands(sub) -> None:
     w.add_argument("--deadline", type=float, default=_env("ORGSEARCH_DEADLINE", 60.0, float),
                    help="seconds a live vessel is waited for in each phase (default 60)")
     w.add_argument("--checkpoint-every", type=int, default=_env("ORGSEARCH_CHECKPOINT_EVERY", 10, int))
-    w.add_argument("--router-grace", type=float, default=_env("ORGSEARCH_ROUTER_GRACE", 300.0, float),
+    w.add_argument("--router-grace", type=float, default=_env("ORGSEARCH_ROUTER_GRACE", 60.0, float),
                    help="seconds the clock waits for another host's router that went missing (a cut link) before "
-                        "the vessels behind it coast (default 300; docs/deploy.md)")
+                        "the vessels behind it coast (default 60, as the agents' --world-grace; docs/deploy.md)")
     w.add_argument("--start-timeout", type=float, default=120.0, help="seconds to wait for every vessel to join")
     w.add_argument("--pace", type=float, default=0.0, help="minimum seconds per iteration (demos, tests)")
     w.add_argument("--no-plots", action="store_true")
