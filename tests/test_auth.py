@@ -111,3 +111,94 @@ def test_services_keys_writes_the_roles_of_packed_agent_processes(tmp_path, caps
     assert agent_groups(["v0", "v1"], 1, tmp_path / "plain") == [["v0", "v1"]]
     assert main(["services", "keys", "--run", "r1", "--vessels", "v0,v1", "--out", str(tmp_path / "bad"),
                  "--group", "v0,v7"]) == 2
+
+
+def _subject(acl: dict, sid: str) -> dict:
+    return next(s for s in acl["subjects"] if s["id"] == sid)
+
+
+def test_keys_for_two_hosts_link_the_routers_each_with_its_own_credentials(tmp_path, capsys):
+    """``--router b=IFACE --link EP``: router-b.json5 listens where the clients connect
+    and links to the main router with its own user; each side's ACL knows the other."""
+    from services.cli import main
+
+    d = tmp_path / "k"
+    assert main(["services", "keys", "--run", "r1", "--vessels", "v0,v1", "--out", str(d), "--listen",
+                 "tcp/127.0.0.1:7447", "--listen", "tcp/10.0.0.1:7448", "--connect", "tcp/127.0.0.1:7447",
+                 "--router", "b=eth1", "--link", "tcp/10.0.0.1:7448"]) == 0
+    hub, spoke = (json.loads((d / f).read_text()) for f in ("router.json5", "router-b.json5"))
+    manifest = json.loads((d / "bundle.json").read_text())
+    assert manifest["routers"] == ["b"] and manifest["interfaces"] == {"b": "eth1"}
+    assert hub["id"] == manifest["zids"]["router"] and spoke["id"] == manifest["zids"]["router-b"] != hub["id"]
+    assert hub["listen"]["endpoints"] == ["tcp/127.0.0.1:7447", "tcp/10.0.0.1:7448"] and "connect" not in hub
+    assert spoke["mode"] == "router" and spoke["listen"]["endpoints"] == ["tcp/127.0.0.1:7447"]
+    assert spoke["connect"]["endpoints"] == ["tcp/10.0.0.1:7448"] and spoke["connect"]["retry"]["period_max_ms"] == 500
+    pw = dict(line.split(":", 1) for line in (d / "passwords.txt").read_text().split())
+    usrpwd = spoke["transport"]["auth"]["usrpwd"]
+    assert usrpwd["user"] == "router-b" and pw["router-b"] == usrpwd["password"]
+    assert usrpwd["dictionary_file"] == hub["transport"]["auth"]["usrpwd"]["dictionary_file"]  # its own clients too
+    # the main router admits the link by its user; router-b knows the main router by its id and interface
+    assert _subject(hub["access_control"], "router-b") == {"id": "router-b", "usernames": ["router-b"]}
+    assert _subject(spoke["access_control"], "uplink") == {"id": "uplink", "zids": [hub["id"]], "interfaces": ["eth1"]}
+    for acl, sid in ((hub["access_control"], "router-b"), (spoke["access_control"], "uplink")):
+        for flow in ("ingress", "egress"):
+            assert _allowed(acl, sid, flow, "put") == {"org/r1/**", keys.ROUTERS_ALIVE}
+            assert _allowed(acl, sid, flow, "liveliness_token") == {"org/r1/**", keys.ROUTERS_ALIVE}
+    # both routers check their own clients alike; the world hears the routers' tokens
+    assert _subject(spoke["access_control"], "agent-v0") == _subject(hub["access_control"], "agent-v0")
+    assert keys.ROUTERS_ALIVE in _allowed(hub["access_control"], "world", "egress", "liveliness_token")
+    assert keys.ROUTERS_ALIVE not in _allowed(hub["access_control"], "agent-v0", "egress", "liveliness_token")
+    assert "warning" not in capsys.readouterr().err
+    # with mutual TLS: each side knows the other by its certificate; the link's address is in the main one's
+    assert main(["services", "keys", "--run", "r1", "--vessels", "v0", "--out", str(tmp_path / "t"), "--tls",
+                 "--listen", "tls/127.0.0.1:7447", "--listen", "tls/0.0.0.0:7448", "--router", "b",
+                 "--link", "tls/10.0.0.1:7448"]) == 0
+    hub, spoke = (json.loads((tmp_path / "t" / f).read_text()) for f in ("router.json5", "router-b.json5"))
+    assert _subject(hub["access_control"], "router-b") == {"id": "router-b", "usernames": ["router-b"],
+                                                          "cert_common_names": ["router-b"]}
+    assert _subject(spoke["access_control"], "uplink") == {"id": "uplink", "cert_common_names": ["router"]}
+    tls = spoke["transport"]["link"]["tls"]
+    assert tls["connect_certificate"].endswith("router-b.pem") and tls["listen_certificate"].endswith("router-b.pem")
+    from cryptography import x509
+
+    cert = x509.load_pem_x509_certificate((tmp_path / "t" / "router.pem").read_bytes())
+    sans = cert.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
+    assert "10.0.0.1" in {str(a) for a in sans.get_values_for_type(x509.IPAddress)}
+
+
+@pytest.mark.parametrize("args,message", [
+    (["--router", "b"], "--link"),
+    (["--link", "tcp/10.0.0.1:7448"], "without a router"),
+    (["--router", "b", "--link", "tcp/127.0.0.1:7447"], "cannot reach 127.0.0.1"),
+    (["--router", "b", "--link", "tcp/10.0.0.9:7448"], "does not listen there"),
+    (["--router", "b", "--link", "tls/10.0.0.1:7448"], "does not use tcp"),
+    (["--router", "b/c", "--link", "tcp/10.0.0.1:7448"], "not a valid router name"),
+    (["--router", "b,b", "--link", "tcp/10.0.0.1:7448"], "repeat"),
+    (["--router", "b=no/such", "--link", "tcp/10.0.0.1:7448"], "not a network interface"),
+    (["--router", "b", "--link", "tcp/10.0.0.1"], "not of the form"),
+])
+def test_keys_across_hosts_refuse_bad_input_with_the_reason(tmp_path, capsys, args, message):
+    from services.cli import main
+
+    assert main(["services", "keys", "--run", "r1", "--vessels", "v0", "--out", str(tmp_path / "k"),
+                 "--listen", "tcp/127.0.0.1:7447", "--listen", "tcp/10.0.0.1:7448", *args]) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_keys_without_tls_or_interface_warn_that_the_main_router_is_known_by_its_id_only(tmp_path, capsys):
+    from services.cli import main
+
+    assert main(["services", "keys", "--run", "r1", "--vessels", "v0", "--out", str(tmp_path / "k"),
+                 "--listen", "tcp/127.0.0.1:7447", "--listen", "tcp/10.0.0.1:7448", "--router", "b",
+                 "--link", "tcp/10.0.0.1:7448"]) == 0
+    assert "Zenoh id only" in capsys.readouterr().err
+
+
+def test_run_remote_vessels_refuse_bad_input(tmp_path, capsys):
+    from services.cli import main
+
+    assert main(["run", "--scenario", "paper-fig15", "--out", str(tmp_path / "r"), "--remote-vessels", "v0"]) == 2
+    assert "give --connect" in capsys.readouterr().err
+    assert main(["run", "--scenario", "paper-fig15", "--agents", "2", "--out", str(tmp_path / "r"), "--connect",
+                 "tcp/127.0.0.1:1", "--remote-vessels", "v1,v7"]) == 2
+    assert "no such vessel in the run" in capsys.readouterr().err and not (tmp_path / "r").exists()

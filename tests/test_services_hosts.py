@@ -99,6 +99,14 @@ def _fleet(h: Hosts, run: str, scenario, out, *world_args: str, tls: bool = Fals
     return d, ticks
 
 
+def _logged(log: str, what: str) -> float:
+    """The time (epoch seconds) of the first line of a service's log containing ``what``."""
+    import datetime as dt
+
+    line = next(line for line in log.splitlines() if what in line)
+    return dt.datetime.strptime(line[:23], "%Y-%m-%d %H:%M:%S,%f").timestamp()
+
+
 def _events(out):
     return [json.loads(line) for line in (out / "events.jsonl").read_text().splitlines()]
 
@@ -165,10 +173,11 @@ def test_the_link_cut_for_10_s_loses_no_iteration(hosts, tmp_path, local):
     gap = max(b[0] - a[0] for a, b in zip(starts, starts[1:]))
     resumed = min(t for t, it in starts if t > t_back) - t_back
     timing = json.loads((out / "timing.json").read_text())
-    print(f"\ncut at iteration {row['iteration']} for {t_back - t_cut:.1f} s; longest gap between iterations "
-          f"{gap:.1f} s; next iteration {resumed:.2f} s after the link came back; router missing "
-          f"{back[0]['detail']['after_s']} s (lost {t_cut + 10.0 - back[0]['detail']['after_s'] - t_cut:.1f} s "
-          f"after the cut, roughly); clock paused {timing['router_lost_s']:.1f} s; wall {summary['wall_s']:.1f} s")
+    t_lost, t_found = (_logged(h.log("world"), what) for what in (" lost at iteration", " back after "))
+    print(f"\ncut at iteration {row['iteration']} for {t_back - t_cut:.1f} s; the world saw the router go "
+          f"{t_lost - t_cut:.1f} s after the cut and come back {t_found - t_back:.2f} s after the link did; "
+          f"longest gap between iterations {gap:.1f} s; next iteration {resumed:.2f} s after the link came back; "
+          f"clock paused {timing['router_lost_s']:.1f} s; wall {summary['wall_s']:.1f} s")
     assert 9.5 <= gap <= 10.0 + 8.0
     assert resumed < 5.0
     assert 5.0 <= back[0]["detail"]["after_s"] <= 10.5
