@@ -11,6 +11,8 @@ Answers are known independently: the in-process run of the same scenario and see
 - the link cut for 10 s mid-run and restored: the world's clock waits (the router of
   ``b`` and the vessels' tokens went with the link) and the run is the local run, every
   iteration of every vessel decided, none coasted;
+- either host's router killed mid-run and started again: the local run again (the world's
+  own link, or the router of ``b`` with the agents behind it);
 - a cut longer than the world's ``--router-grace``: the vessels behind the lost router
   coast from then on and rejoin (with their stored ORG state) once the link is back;
 - a router of ``b`` without the link's credentials is refused: nothing of ``b`` reaches
@@ -134,9 +136,11 @@ def test_a_run_over_two_hosts_is_the_local_run(hosts, tmp_path, local, tls, laun
     out = tmp_path / "run"
     _fleet(h, "hosts1", f, out, tls=tls, launcher=launcher)
     assert h.procs["world"].wait(timeout=90) == 0, h.log("world")[-3000:]
-    _same_run(out, local_out, summary_local)
+    summary = _same_run(out, local_out, summary_local)
     names = [e["event"] for e in _events(out)]
     assert not {"vessel_gone", "late", "router_lost", "link_lost"} & set(names), names
+    print(f"\nover two hosts ({'mutual TLS' if tls else 'user/password'}): wall {summary['wall_s']:.1f} s, "
+          f"in-process {summary_local['wall_s']:.1f} s")
     for v in VESSELS:  # the agents left on the world's done tick
         assert h.procs[f"agent-{v}"].wait(timeout=30) == 0
 
@@ -182,6 +186,31 @@ def test_the_link_cut_for_10_s_loses_no_iteration(hosts, tmp_path, local):
     assert resumed < 5.0
     assert 5.0 <= back[0]["detail"]["after_s"] <= 10.5
     assert timing["router_lost_s"] >= 5.0 and timing["link_down_s"] == 0.0
+
+
+@pytest.mark.parametrize("host", ["a", "b"])
+def test_a_router_killed_and_started_again_loses_no_iteration(hosts, tmp_path, local, host):
+    import signal
+
+    sc, f, summary_local, local_out = local
+    h = hosts
+    out = tmp_path / "run"
+    d, ticks = _fleet(h, f"hosts6{host}", f, out, "--pace", "0.2")
+    wait_line(ticks, lambda r: r.get("phase") == "stimuli" and r["iteration"] >= 8, timeout=90)
+    name = f"router-{host}"
+    h.procs[name].send_signal(signal.SIGKILL)
+    h.procs[name].wait(timeout=10)
+    time.sleep(2.0)
+    h.service(host, f"{name}-again", "router", "--config", str(d / ("router.json5" if host == "a" else
+                                                                     "router-b.json5")))
+    assert h.procs["world"].wait(timeout=120) == 0, h.log("world")[-3000:]
+    _same_run(out, local_out, summary_local)
+    names = [e["event"] for e in _events(out)]
+    assert not {"vessel_gone", "late", "vessel_rejoined"} & set(names), names
+    if host == "a":  # the world's own link: its clock paused as on one host
+        assert "link_lost" in names and "link_restored" in names
+    else:  # the router of b, and the vessels behind it
+        assert names.count("router_lost") == names.count("router_restored") == 1 and "link_lost" not in names
 
 
 def test_a_cut_longer_than_the_router_grace_coasts_the_vessels_behind_it_until_they_rejoin(hosts, tmp_path):
