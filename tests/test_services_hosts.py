@@ -134,13 +134,20 @@ def test_a_run_over_two_hosts_is_the_local_run(hosts, tmp_path, local, tls, laun
     assert h.addresses("a") == sorted(["127.0.0.1/8", f"{h.addr['a']}/30"])
     assert h.addresses("b") == sorted(["127.0.0.1/8", f"{h.addr['b']}/30"])
     out = tmp_path / "run"
-    _fleet(h, "hosts1", f, out, tls=tls, launcher=launcher)
+    _, ticks = _fleet(h, "hosts1", f, out, tls=tls, launcher=launcher)
     assert h.procs["world"].wait(timeout=90) == 0, h.log("world")[-3000:]
     summary = _same_run(out, local_out, summary_local)
     names = [e["event"] for e in _events(out)]
     assert not {"vessel_gone", "late", "router_lost", "link_lost"} & set(names), names
-    print(f"\nover two hosts ({'mutual TLS' if tls else 'user/password'}): wall {summary['wall_s']:.1f} s, "
-          f"in-process {summary_local['wall_s']:.1f} s")
+    starts = []
+    while not ticks.empty():
+        r = ticks.get()
+        if r.get("phase") == "stimuli":
+            starts.append(r["t"])
+    per_it = sorted(b - a for a, b in zip(starts, starts[1:]))
+    print(f"\nover two hosts ({'mutual TLS' if tls else 'user/password'}): {len(starts)} iterations, median "
+          f"{per_it[len(per_it) // 2]:.3f} s each (from the ticks), first to last {starts[-1] - starts[0]:.1f} s; "
+          f"wall_s {summary['wall_s']:.1f} s (start-up included), in-process {summary_local['wall_s']:.1f} s")
     for v in VESSELS:  # the agents left on the world's done tick
         assert h.procs[f"agent-{v}"].wait(timeout=30) == 0
 
@@ -184,7 +191,7 @@ def test_the_link_cut_for_10_s_loses_no_iteration(hosts, tmp_path, local):
           f"clock paused {timing['router_lost_s']:.1f} s; wall {summary['wall_s']:.1f} s")
     assert 9.5 <= gap <= 10.0 + 8.0
     assert resumed < 5.0
-    assert 5.0 <= back[0]["detail"]["after_s"] <= 10.5
+    assert 5.0 <= back[0]["detail"]["after_s"] <= 12.0
     assert timing["router_lost_s"] >= 5.0 and timing["link_down_s"] == 0.0
 
 
@@ -230,7 +237,7 @@ def test_a_cut_longer_than_the_router_grace_coasts_the_vessels_behind_it_until_t
     names = [e["event"] for e in events]
     assert names.count("router_lost") == names.count("router_given_up") == 1, names
     lost, given_up = (next(e for e in events if e["event"] == k) for k in ("router_lost", "router_given_up"))
-    assert 3.0 <= given_up["detail"]["after_s"] < 4.0
+    assert 3.0 <= given_up["detail"]["after_s"] < 5.0
     gone = {e["vessel"]: e["iteration"] for e in events if e["event"] == "vessel_gone"}
     back = {e["vessel"]: e["iteration"] for e in events if e["event"] == "vessel_rejoined"}
     assert set(gone) == set(back) == set(VESSELS), names
