@@ -183,6 +183,7 @@ def test_keys_across_hosts_refuse_bad_input_with_the_reason(tmp_path, capsys, ar
     assert main(["services", "keys", "--run", "r1", "--vessels", "v0", "--out", str(tmp_path / "k"),
                  "--listen", "tcp/127.0.0.1:7447", "--listen", "tcp/10.0.0.1:7448", *args]) == 2
     assert message in capsys.readouterr().err
+    assert not (tmp_path / "k").exists()  # refused before anything was written
 
 
 def test_keys_without_tls_or_interface_warn_that_the_main_router_is_known_by_its_id_only(tmp_path, capsys):

@@ -230,6 +230,8 @@ class Bundle:
 
     def write(self, out_dir, listen: list[str], connect: list[str], paths_as: str | None = None) -> dict[str, Path]:
         """Write every file; returns role -> its configuration file (``router`` too)."""
+        if self.link:
+            _check_link(self.link, list(listen))  # before anything is written
         out = private_dir(out_dir)
         where = Path(paths_as) if paths_as else out.resolve()
         write_private(out / PASSWORDS, "".join(f"{r}:{p}\n" for r, p in self.passwords.items()))
