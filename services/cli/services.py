@@ -170,7 +170,7 @@ def cmd_keys(args) -> int:
     if b.routers:
         print(f"(router.json5 on the world's host, listening on {', '.join(listen)}; "
               + "; ".join(f"router-{n}.json5 on host {n}" for n in b.routers)
-              + f", each listening on {', '.join(connect)} and linked to {b.link}; every client connects to "
+              + f", listening on {', '.join(connect)} and linked to {b.link}; every client connects to "
               f"{', '.join(connect)} on its own host: docs/deploy.md)")
     return 0
 
