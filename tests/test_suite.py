@@ -191,6 +191,10 @@ def test_the_held_out_suite_shares_no_case_with_the_shipped_one():
     assert len(seeds) == 8 and None not in seeds
     assert not set(seeds) & {c.random_seed for c in shipped.cases}
     assert {"org", "lawnmower", "hedac"} <= set(held.variants)
+    held2 = load_suite(Path(str(resources.files("services.bench").joinpath("heldout2.toml"))))
+    seeds2 = [c.random_seed for c in held2.cases]
+    assert len(seeds2) == 8 and None not in seeds2
+    assert not set(seeds2) & (set(seeds) | {c.random_seed for c in shipped.cases})
 
 
 @pytest.mark.parametrize("body, match", [
