@@ -172,15 +172,18 @@ def _modified_rule(org, rng: np.random.Generator, tries: int) -> Experiment | No
     return None
 
 
-def run_alternate(job: SpecJob, scenario, table) -> SpecResult:
-    """Run one ORG (unchanged or with an experiment) for N steps on the snapshot."""
+def run_alternate(job: SpecJob, scenario, table, own: bool = False) -> SpecResult:
+    """Run one ORG (unchanged or with an experiment) for N steps on the snapshot.
+    ``own``: the snapshot's arrays are this alternate's alone (a worker's decoded job or
+    its copy-on-write map of the shared one): the world writes into them instead of into
+    a copy. Without it the snapshot is left as it was, for the next alternate."""
     from org_agent.factory import org_from_state
     from org_agent.memory import _mo_from_state
     from world.world import World
 
     t0 = time.perf_counter()
     world = World(scenario, table, sharing=job.sharing)
-    world.restore(job.snapshot)
+    world.restore(job.snapshot, copy=not own)
     world.active = [job.vessel_id]
     org = org_from_state(scenario, world, job.org_state)
     exp = job.experiment

@@ -11,8 +11,10 @@ vessel's :class:`org_agent.agent.VesselAgent` exactly as the local loop does, an
 itself with a liveliness token and then answers the world:
 
 - ``stimuli``: (re)load the ORG state if the world sent one, then ``act``: speculation
-  when due, on the world's snapshot fetched by a get on ``world/snapshot``, with every
-  alternate in a short-lived worker process (:mod:`services.worker`), then the decision;
+  when due, on the world's snapshot fetched by a get on ``world/snapshot`` (once per
+  iteration for all the vessels of the process: :class:`SnapshotCache`), with every
+  alternate in a short-lived worker process (:mod:`services.worker`, the snapshot's
+  arrays in a shared file written once per iteration), then the decision;
   answers on ``move`` with the decision's recorded fields, the speculation log entry and
   the ORG's new rule-base events;
 - ``filtered``: ``learn`` from the filtered state; answers on ``learned`` (events, and
@@ -45,7 +47,7 @@ from schemas.messages import (DecisionModel, EventMsg, FilteredMsg, KnowledgeMsg
 from services import inbound, wire
 from services.inbound import Invalid
 
-__all__ = ["AgentService", "AgentProcess", "Frame", "build_frame", "fetch_scenario"]
+__all__ = ["AgentService", "AgentProcess", "Frame", "SnapshotCache", "build_frame", "fetch_scenario"]
 
 log = logging.getLogger("orgsearch.agent")
 
@@ -77,15 +79,63 @@ def fetch_scenario(session, run: str, timeout_s: float = 300.0) -> ScenarioReply
         time.sleep(0.5)
 
 
+class SnapshotCache:
+    """The world's snapshot of one iteration, fetched once for all the vessels of a
+    process: :meth:`get` returns the cached one if it is of the iteration asked for,
+    else drops it and calls ``fetch`` (a vessel's own get, with its own errors: a fetch
+    that fails caches nothing, so the next vessel asks again). :meth:`seen` drops it if
+    the world's clock went back (a world resumed from an earlier checkpoint replays those
+    iterations, possibly differently). ``gets`` counts the fetches, ``hits`` the
+    snapshots served from the cache."""
+
+    def __init__(self):
+        self.iteration: int | None = None
+        self.snapshot = None
+        self.gets = 0
+        self.hits = 0
+
+    def get(self, iteration: int, fetch):
+        if self.snapshot is not None and self.iteration == iteration:
+            self.hits += 1
+            return self.snapshot
+        self.iteration, self.snapshot = None, None  # one snapshot at a time
+        self.gets += 1
+        snap = fetch()
+        self.iteration, self.snapshot = iteration, snap
+        return snap
+
+    def seen(self, iteration: int) -> None:
+        if self.iteration is not None and iteration < self.iteration:
+            self.iteration, self.snapshot = None, None
+
+
 class Frame:
     """What the vessels of one process share: the scenario, the sharing mode, the
-    world's frame (grid, table, vessel order) and the speculation runner."""
+    world's frame (grid, table, vessel order), the speculation runner and the snapshot
+    of the current iteration."""
 
     def __init__(self, sc, sharing: str, world, runner):
         self.sc, self.sharing, self.world, self.runner = sc, sharing, world, runner
+        self.snapshots = SnapshotCache()
+
+    def close(self) -> None:
+        """Remove the runner's shared files (:mod:`services.worker`), logging what it did."""
+        close = getattr(self.runner, "close", None)
+        if close is None:
+            return
+        st = self.runner.stats()
+        n = max(1, st["alternates"])
+        log.info("speculation: %d snapshot get(s) (%d served from the process's cache), %d alternates, %d bytes "
+                 "piped (%d per alternate), %d snapshot file(s) of %d bytes shared, table %d bytes shared",
+                 self.snapshots.gets, self.snapshots.hits, st["alternates"], st["piped_bytes"],
+                 st["piped_bytes"] // n, st["snapshots_shared"], st["snapshot_bytes"], st["table_bytes"])
+        close()
 
 
-def build_frame(info: ScenarioReply, workers: str = "fork") -> Frame:
+def build_frame(info: ScenarioReply, workers: str = "fork", tag: str = "") -> Frame:
+    """``workers``: ``fork`` (forked workers, the grid's arrays in shared files named
+    after ``tag``, default the run), ``spawn`` (``python -m services.worker``, the whole
+    job on stdin) or ``inproc``."""
     from org_agent.speculation import in_process_runner
     from services.worker import fork_runner, spawn_runner
     from world.sonar import build_sonar
@@ -94,7 +144,8 @@ def build_frame(info: ScenarioReply, workers: str = "fork") -> Frame:
     sc = _scenario_of(info)
     table = build_sonar(sc)
     world = World(sc, table, sharing=info.sharing)  # the ORG's frame: grid, table, vessel order
-    runner = {"fork": lambda: fork_runner(sc), "spawn": lambda: spawn_runner(sc),
+    runner = {"fork": lambda: fork_runner(sc, table, tag=tag or info.run),
+              "spawn": lambda: spawn_runner(sc),
               "inproc": lambda: in_process_runner(sc, table)}[workers]()
     return Frame(sc, info.sharing, world, runner)
 
@@ -126,6 +177,7 @@ class AgentService:
             raise SystemExit(f"vessel {self.vid!r} is not in run {self.run_id!r} (vessels: {info.vessels})")
         f = frame or build_frame(info, self.workers)
         self.sc, self.sharing, self.world = f.sc, f.sharing, f.world
+        self.snapshots = f.snapshots
         self.agent = VesselAgent(f.sc, f.world, self.vid, f.runner, f.sharing)
         self.reference_org = make_org(f.sc, f.world, self.vid)
 
@@ -136,6 +188,11 @@ class AgentService:
         return ev
 
     def _snapshot(self, iteration: int):
+        """The world's snapshot of ``iteration``: the process's (:class:`SnapshotCache`)
+        if a vessel of it fetched it already, else fetched (:meth:`_fetch_snapshot`)."""
+        return self.snapshots.get(iteration, lambda: self._fetch_snapshot(iteration))
+
+    def _fetch_snapshot(self, iteration: int):
         """The world's snapshot of ``iteration``, retried while no world answers (a
         router restart); TimeoutError if the world has moved on or never answers."""
         end = time.monotonic() + self.snapshot_timeout_s
@@ -144,10 +201,13 @@ class AgentService:
                 if reply.ok is None:
                     raise TimeoutError(f"the world has no snapshot of iteration {iteration}")
                 try:
-                    msg = from_wire(SnapshotReply, reply.ok.payload.to_bytes())
+                    data = reply.ok.payload.to_bytes()
+                    msg = from_wire(SnapshotReply, data)
                     if msg.run != self.run_id or msg.sender != "world":
                         raise Invalid("spoofed", f"snapshot from {msg.sender!r} of run {msg.run!r}")
-                    return inbound.snapshot(msg.snapshot, self.world, iteration)
+                    snap = inbound.snapshot(msg.snapshot, self.world, iteration)
+                    log.info("%s: snapshot of iteration %d fetched (%d bytes)", self.vid, iteration, len(data))
+                    return snap
                 except WireError as e:
                     self._reject(keys.snapshot(self.run_id), Invalid(e.kind, str(e)))
                 except Invalid as e:
@@ -187,6 +247,7 @@ class AgentService:
 
     def on_stimuli(self, msg: StimuliMsg) -> None:
         org = self.agent.org
+        self.snapshots.seen(msg.iteration)
         if msg.org_state is not None:
             org.load_state(msg.org_state)
             org.pending = None
@@ -378,3 +439,5 @@ class AgentProcess:
                 t.undeclare()
             for d in decl:
                 d.undeclare()
+            if self.frame is not None:
+                self.frame.close()

@@ -20,34 +20,299 @@ Two ways to start one, same bytes in and out:
 Why not over Zenoh: a worker lives for one job of a few tens of milliseconds and talks
 to its parent only; a pipe needs no session, no router round trip and no key space.
 This module imports no zenoh, so the fork server stays single-threaded.
+
+Shared arrays (:func:`fork_runner`): the grid-sized parts of a job do not travel in the
+pipe. The runner writes them into files of a private directory under ``/dev/shm``
+(:class:`SharedArrays`, owned by the agent process, removed when it ends) and the job
+carries a reference (path, size, dtype / shape / offset per array) plus the small parts:
+
+- the world snapshot, once per iteration: the vessels of a process speculate on the same
+  snapshot object (the agent process fetches it once), so its file is written for the
+  first speculation of the iteration and dropped when another snapshot arrives;
+- the big arrays of the ORG state (its internal map), once per speculation: the
+  unchanged ORG and its alternates share them; the file goes when the speculation ends;
+- the sonar table, once per runner.
+
+A worker maps the files (:func:`attach`): the snapshot and the ORG state copy-on-write
+(``MAP_PRIVATE``: the alternate's world writes into private copies of the pages it
+changes, the file is never written, and every alternate starts from the same state),
+the table read-only. ``job_to_bytes`` / :func:`spawn_runner` still send everything in
+the bytes (a worker on another host has no ``/dev/shm`` of ours); :func:`run_job` takes
+both forms and the results are the same.
 """
 
 from __future__ import annotations
 
+import atexit
+import logging
+import mmap
+import os
+import shutil
 import subprocess
 import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
 
 from org_agent.speculation import Experiment, SpecJob, SpecResult, run_alternate
-from schemas.codec import decode, encode
+from schemas.codec import CodecError, check_shape, decode, encode
 from schemas.scenario import Scenario
 from world.sonar import build_sonar
-from world.world import WorldSnapshot
+from world.sonar.table import SETable
+from world.world import VesselState, WorldSnapshot
 
-__all__ = ["job_to_bytes", "run_job", "result_from_bytes", "fork_runner", "spawn_runner", "pool_runner", "main"]
+__all__ = ["job_to_bytes", "shared_job_to_bytes", "run_job", "result_from_bytes", "fork_runner", "spawn_runner",
+           "pool_runner", "main", "SharedArrays", "SharedError", "attach", "shm_root", "sweep_stale", "SHM_PREFIX"]
+
+log = logging.getLogger("orgsearch.worker")
+
+#: the name of every shared-array directory starts with this, then the owner's pid
+SHM_PREFIX = "orgsearch-shm-"
+#: arrays of an ORG state at least this big go into the shared file (the internal map)
+SHARE_MIN_BYTES = 1 << 16
+_ALIGN = 64
+_KINDS = "biuf"
+
+
+class SharedError(ValueError):
+    """A shared-array reference that cannot be mapped (malformed, or its file is gone)."""
+
+
+def shm_root() -> Path:
+    """``/dev/shm`` (memory, not disk) where there is one, else the temporary folder."""
+    p = Path("/dev/shm")
+    return p if p.is_dir() and os.access(p, os.W_OK | os.X_OK) else Path(tempfile.gettempdir())
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def sweep_stale(root: Path | None = None) -> list[Path]:
+    """Remove this user's shared-array directories whose owner process is gone (one
+    killed by SIGKILL cannot remove its own); returns what was removed."""
+    root = Path(root) if root is not None else shm_root()
+    gone = []
+    try:
+        entries = list(root.iterdir())
+    except OSError:
+        return gone
+    for d in entries:
+        if not d.name.startswith(SHM_PREFIX):
+            continue
+        pid = d.name[len(SHM_PREFIX):].split("-", 1)[0]
+        try:
+            st = d.lstat()
+        except OSError:
+            continue
+        if pid.isdigit() and st.st_uid == os.getuid() and d.is_dir() and not d.is_symlink() and not _alive(int(pid)):
+            shutil.rmtree(d, ignore_errors=True)
+            gone.append(d)
+    return gone
+
+
+class SharedArrays:
+    """Files of arrays for the speculation workers, owned by the process that made them.
+
+    One private directory (0700) ``<root>/orgsearch-shm-<pid>-<tag>-<random>`` per store,
+    unique per process and run; :meth:`put` writes a set of named arrays into one file of
+    it (0400, each array at an offset aligned to 64 bytes) and returns its reference;
+    :meth:`drop` removes a file, :meth:`close` the directory. The owner closes it when it
+    ends (``close``, and at interpreter exit: ``orgsearch services agent`` turns SIGTERM
+    and SIGINT into an orderly exit); a child it forked never does. Directories left by
+    an owner killed outright (SIGKILL) are removed by the next store made on the machine
+    by the same user (:func:`sweep_stale`)."""
+
+    def __init__(self, tag: str = "", root: str | Path | None = None):
+        root = Path(root) if root is not None else shm_root()
+        sweep_stale(root)
+        self.owner = os.getpid()
+        safe = "".join(c if c.isalnum() or c in "_-" else "_" for c in str(tag))[:40]
+        self.dir = Path(tempfile.mkdtemp(prefix=f"{SHM_PREFIX}{self.owner}-{safe}-", dir=root))
+        self.files = 0  # files written
+        self.bytes = 0  # bytes written
+        self._seq = 0
+        atexit.register(self.close)
+
+    def put(self, name: str, arrays: dict[str, np.ndarray]) -> dict:
+        """Write ``arrays`` into a new file named after ``name``; its reference."""
+        if self.dir is None:
+            raise SharedError("this store of shared arrays is closed")
+        self._seq += 1
+        path = self.dir / f"{self._seq:06d}-{name}.bin"
+        spec, off = {}, 0
+        with open(path, "xb") as f:
+            for key, a in arrays.items():
+                a = np.ascontiguousarray(a)
+                if a.dtype.kind not in _KINDS:
+                    raise SharedError(f"cannot share array {key!r} of dtype {a.dtype}")
+                pad = -off % _ALIGN
+                if pad:
+                    f.write(b"\0" * pad)
+                    off += pad
+                spec[key] = [a.dtype.str, list(a.shape), off]
+                if a.size:
+                    a.tofile(f)
+                off += a.nbytes
+        os.chmod(path, 0o400)
+        self.files += 1
+        self.bytes += off
+        return {"path": str(path), "size": off, "arrays": spec}
+
+    def drop(self, ref: dict | None) -> None:
+        if ref is not None:
+            try:
+                os.unlink(ref["path"])
+            except FileNotFoundError:
+                pass
+
+    def close(self) -> None:
+        if self.dir is None or os.getpid() != self.owner:
+            return
+        shutil.rmtree(self.dir, ignore_errors=True)
+        self.dir = None
+        atexit.unregister(self.close)
+
+
+def attach(ref, writable: bool = False) -> dict[str, np.ndarray]:
+    """The arrays of a :meth:`SharedArrays.put` reference, mapped from its file:
+    ``writable``: copy-on-write (a write changes a private copy of the page, never the
+    file); else read-only (a write raises). SharedError names what is wrong."""
+    if not isinstance(ref, dict) or not isinstance(ref.get("path"), str) or type(ref.get("size")) is not int \
+            or not isinstance(ref.get("arrays"), dict):
+        raise SharedError("a shared-array reference needs a path, a size and its arrays")
+    path, size = ref["path"], ref["size"]
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except FileNotFoundError:
+        raise SharedError(f"shared arrays {path} are gone (the agent process that wrote them removed them "
+                          f"or has ended)") from None
+    except OSError as e:
+        raise SharedError(f"cannot open shared arrays {path}: {e.strerror}") from None
+    try:
+        have = os.fstat(fd).st_size
+        if have != size:
+            raise SharedError(f"shared arrays {path} hold {have} bytes, the reference says {size}")
+        mm = mmap.mmap(fd, size, access=mmap.ACCESS_COPY if writable else mmap.ACCESS_READ) if size else None
+    finally:
+        os.close(fd)
+    out = {}
+    for key, spec in ref["arrays"].items():
+        if not (isinstance(spec, list) and len(spec) == 3 and isinstance(spec[0], str) and type(spec[2]) is int):
+            raise SharedError(f"shared array {key!r} of {path}: expected [dtype, shape, offset], got {str(spec)[:80]}")
+        try:
+            dt = np.dtype(spec[0])
+            check_shape(spec[1])
+        except (TypeError, ValueError, CodecError) as e:
+            raise SharedError(f"shared array {key!r} of {path}: {e}") from None
+        if dt.kind not in _KINDS:
+            raise SharedError(f"shared array {key!r} of {path}: dtype {dt} is not allowed")
+        count = int(np.prod(spec[1], dtype=np.int64)) if spec[1] else 1
+        off = spec[2]
+        if off < 0 or off % _ALIGN or off + count * dt.itemsize > size:
+            raise SharedError(f"shared array {key!r} lies outside the {size} bytes of {path}")
+        if count == 0:
+            a = np.zeros(spec[1], dtype=dt)
+        else:
+            a = np.frombuffer(mm, dtype=dt, count=count, offset=off).reshape(spec[1])
+        out[key] = a
+    return out
+
+
+def _snapshot_parts(snap: WorldSnapshot) -> tuple[dict, dict]:
+    """(the small parts of a snapshot, its grid-sized arrays by name)."""
+    arrays = {"p_global": snap.p_global, "sensed": snap.sensed}
+    arrays.update({f"p_view/{k}": v for k, v in snap.p_view.items()})
+    arrays.update({f"last_ping/{k}": v for k, v in snap.last_ping.items()})
+    if snap.miss is not None:
+        arrays["miss"], arrays["pings"] = snap.miss, snap.pings
+    small = {"iteration": snap.iteration, "vessels": {k: v.to_dict() for k, v in snap.vessels.items()},
+             "active": list(snap.active), "p_view": list(snap.p_view), "last_ping": list(snap.last_ping)}
+    return small, arrays
+
+
+def _snapshot_from_parts(small: dict, ref: dict) -> WorldSnapshot:
+    a = attach(ref, writable=True)
+    try:
+        return WorldSnapshot(int(small["iteration"]), a["p_global"], {k: a[f"p_view/{k}"] for k in small["p_view"]},
+                             {k: a[f"last_ping/{k}"] for k in small["last_ping"]}, a["sensed"],
+                             {k: VesselState.from_dict(v) for k, v in small["vessels"].items()},
+                             list(small["active"]), a.get("miss"), a.get("pings"))
+    except (KeyError, TypeError) as e:
+        raise SharedError(f"shared snapshot {ref.get('path')}: missing {e}") from None
+
+
+def _table_arrays(table: SETable) -> dict[str, np.ndarray]:
+    return {k: getattr(table, k) for k in ("platform_x", "platform_y", "sonar_depths", "azimuths_deg", "ranges",
+                                          "depths", "se")}
+
+
+def _split_state(state: dict) -> tuple[dict, dict]:
+    """(the ORG state without its big arrays, those arrays)."""
+    big = {k: v for k, v in state.items() if isinstance(v, np.ndarray) and v.nbytes >= SHARE_MIN_BYTES}
+    return {k: v for k, v in state.items() if k not in big}, big
+
+
+def _job_dict(job: SpecJob, scenario_dict: dict) -> dict:
+    return {"scenario": scenario_dict, "experiment": job.experiment.to_dict(), "steps": job.steps,
+            "vessel_id": job.vessel_id, "sharing": job.sharing}
 
 
 def job_to_bytes(job: SpecJob, scenario_dict: dict) -> bytes:
-    return encode({"scenario": scenario_dict, "org_state": job.org_state, "snapshot": job.snapshot.to_dict(),
-                   "experiment": job.experiment.to_dict(), "steps": job.steps, "vessel_id": job.vessel_id,
-                   "sharing": job.sharing})
+    """The whole job in the bytes (stdin of ``services.worker``, any host)."""
+    return encode({**_job_dict(job, scenario_dict), "org_state": job.org_state, "snapshot": job.snapshot.to_dict()})
+
+
+def shared_job_to_bytes(job: SpecJob, scenario_dict: dict, snapshot_ref: dict, state_ref: dict | None = None,
+                        table_ref: dict | None = None) -> bytes:
+    """The job with its grid-sized arrays left in shared files: the snapshot's
+    (``snapshot_ref``, :class:`SharedArrays` ``put`` of its arrays), the ORG state's big
+    ones (``state_ref``) and the sonar table (``table_ref``: {"ref", "source"}; None: the
+    worker builds it)."""
+    small, _ = _snapshot_parts(job.snapshot)
+    state, big = _split_state(job.org_state)
+    if big and state_ref is None:
+        raise ValueError(f"the ORG state's arrays {sorted(big)} need a shared file")
+    d = {**_job_dict(job, scenario_dict), "org_state": state if state_ref is not None else job.org_state,
+         "snapshot_shared": {"small": small, "ref": snapshot_ref}}
+    if state_ref is not None:
+        d["org_state_shared"] = state_ref
+    if table_ref is not None:
+        d["table_shared"] = table_ref
+    return encode(d)
+
+
+def _job_from_dict(d: dict) -> tuple[SpecJob, Scenario, SETable]:
+    scenario = Scenario.model_validate(d["scenario"])
+    state = d["org_state"]
+    if "org_state_shared" in d:
+        state = {**state, **attach(d["org_state_shared"], writable=True)}
+    if "snapshot_shared" in d:
+        ss = d["snapshot_shared"]
+        snap = _snapshot_from_parts(ss["small"], ss["ref"])
+    else:
+        snap = WorldSnapshot.from_dict(d["snapshot"])
+    if "table_shared" in d:
+        t = d["table_shared"]
+        table = SETable.checked(**attach(t["ref"]), source=str(t["source"]))
+    else:
+        table = build_sonar(scenario)
+    job = SpecJob(state, snap, Experiment.from_dict(d["experiment"]), int(d["steps"]), d["vessel_id"], d["sharing"])
+    return job, scenario, table
 
 
 def run_job(data: bytes) -> bytes:
-    d = decode(data)
-    scenario = Scenario.model_validate(d["scenario"])
-    job = SpecJob(d["org_state"], WorldSnapshot.from_dict(d["snapshot"]), Experiment.from_dict(d["experiment"]),
-                  int(d["steps"]), d["vessel_id"], d["sharing"])
-    r = run_alternate(job, scenario, build_sonar(scenario))
+    """One job (either form) -> its result. The snapshot's arrays are this worker's own
+    (decoded from the bytes, or a copy-on-write map), so the world writes into them."""
+    job, scenario, table = _job_from_dict(decode(data))
+    r = run_alternate(job, scenario, table, own=True)
     return encode({"score": r.score, "knowledge": r.knowledge, "experiment": r.experiment.to_dict(),
                    "wall_s": r.wall_s, "path": [list(p) for p in r.path]})
 
@@ -98,15 +363,105 @@ class _ForkPool:
         return out
 
 
-def fork_runner(scenario: Scenario):
-    """A speculation runner (org_agent.speculation.Runner) of forked worker processes."""
+class _Shared:
+    """What a fork runner's workers read from shared files (module docstring): the table
+    (once), the snapshot (kept while the speculations use the same snapshot object,
+    replaced when another comes), the ORG state's big arrays (per speculation). Counts
+    what it wrote and what it piped."""
+
+    def __init__(self, table: SETable | None, tag: str):
+        self.table, self.tag = table, tag
+        self.store: SharedArrays | None = None
+        self.table_ref = None
+        self._snap, self._snap_ref = None, None
+        self.snapshots = 0  # snapshot files written
+        self.snapshot_bytes = 0
+        self.alternates = 0
+        self.piped_bytes = 0  # job bytes sent down the pipes
+
+    def _open(self) -> SharedArrays:
+        if self.store is None:
+            self.store = SharedArrays(self.tag)
+            log.info("speculation workers map shared arrays from %s", self.store.dir)
+            if self.table is not None:
+                self.table_ref = {"ref": self.store.put("table", _table_arrays(self.table)),
+                                  "source": str(self.table.source)}
+        return self.store
+
+    def payloads(self, jobs: list[SpecJob], sd: dict) -> tuple[list[bytes], list[dict]]:
+        """(one job's bytes per alternate, the files to drop after this speculation)."""
+        store = self._open()
+        snaps = {id(j.snapshot): j.snapshot for j in jobs}
+        if len(snaps) != 1 or jobs[0].snapshot is not self._snap:
+            self.drop_snapshot()
+        refs, temp = {}, []
+        for k, snap in snaps.items():
+            if snap is self._snap:
+                refs[k] = self._snap_ref
+                continue
+            refs[k] = store.put(f"snap-{snap.iteration}", _snapshot_parts(snap)[1])
+            self.snapshots += 1
+            self.snapshot_bytes += refs[k]["size"]
+            if len(snaps) == 1:
+                self._snap, self._snap_ref = snap, refs[k]  # kept for the next vessel's speculation
+            else:
+                temp.append(refs[k])
+        states = {}
+        for j in jobs:
+            if id(j.org_state) not in states:
+                big = _split_state(j.org_state)[1]
+                states[id(j.org_state)] = store.put(f"org-{j.vessel_id}", big) if big else None
+                if big:
+                    temp.append(states[id(j.org_state)])
+        out = [shared_job_to_bytes(j, sd, refs[id(j.snapshot)], states[id(j.org_state)], self.table_ref)
+               for j in jobs]
+        self.alternates += len(out)
+        self.piped_bytes += sum(len(b) for b in out)
+        return out, temp
+
+    def drop_snapshot(self) -> None:
+        if self.store is not None:
+            self.store.drop(self._snap_ref)
+        self._snap, self._snap_ref = None, None
+
+    def close(self) -> None:
+        self._snap, self._snap_ref = None, None
+        if self.store is not None:
+            self.store.close()
+
+    def stats(self) -> dict:
+        return {"alternates": self.alternates, "piped_bytes": self.piped_bytes, "snapshots_shared": self.snapshots,
+                "snapshot_bytes": self.snapshot_bytes,
+                "table_bytes": 0 if self.table_ref is None else self.table_ref["ref"]["size"]}
+
+
+def fork_runner(scenario: Scenario, table: SETable | None = None, tag: str = "", shared: bool = True):
+    """A speculation runner (org_agent.speculation.Runner) of forked worker processes.
+    ``shared``: the jobs' grid-sized arrays go through shared files (module docstring;
+    ``table``: the scenario's SE table, shared too, else each worker builds it), not
+    the pipes. ``run.close()`` removes the files (also done at exit); ``run.stats()``
+    counts alternates, bytes piped and shared."""
     pool = _ForkPool()
     sd = scenario.model_dump(mode="json")
+    share = _Shared(table, tag)
 
     def run(jobs: list[SpecJob]) -> list[SpecResult]:
-        return [result_from_bytes(b) for b in pool.run([job_to_bytes(j, sd) for j in jobs])]
+        if not shared:
+            data = [job_to_bytes(j, sd) for j in jobs]
+            share.alternates += len(data)
+            share.piped_bytes += sum(len(b) for b in data)
+            return [result_from_bytes(b) for b in pool.run(data)]
+        data, temp = share.payloads(jobs, sd)
+        try:
+            return [result_from_bytes(b) for b in pool.run(data)]
+        finally:
+            for ref in temp:
+                share.store.drop(ref)
 
     run.pool = pool
+    run.shared = share
+    run.close = share.close
+    run.stats = share.stats
     return run
 
 

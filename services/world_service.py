@@ -145,7 +145,8 @@ class WorldService:
         self.rule_bases: dict[str, list] = {}  # vessel -> Org.rule_base() last received
         self.wall_before = 0.0
         self.timing = {"messaging_s": 0.0, "speculation_s": 0.0, "world_compute_s": 0.0, "agent_compute_s": 0.0,
-                       "rounds": 0, "rejected": 0, "link_down_s": 0.0, "router_lost_s": 0.0}
+                       "rounds": 0, "rejected": 0, "link_down_s": 0.0, "router_lost_s": 0.0, "snapshot_queries": 0,
+                       "snapshot_bytes": 0}
         self.out.mkdir(parents=True, exist_ok=True)
         ck = None if fresh else load_checkpoint(self.out, run)
         if ck is not None:
@@ -225,6 +226,8 @@ class WorldService:
                 query.reply_err(f"the world is at iteration {it}, not {str(want)[:20]}".encode())
             else:
                 query.reply(keys.snapshot(self.run_id), snap)
+                self.timing["snapshot_queries"] += 1  # only this thread writes these two
+                self.timing["snapshot_bytes"] += len(snap)
         except Exception as e:  # noqa: BLE001
             log.warning("snapshot query: %s", e)
 

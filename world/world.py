@@ -240,13 +240,22 @@ class World:
         return WorldSnapshot(self.iteration, self.p_global, self.p_view, self.last_ping, self.sensed,
                              dict(self.vessels), list(self.active), self.miss, self.pings).copy()
 
-    def restore(self, snap: WorldSnapshot) -> None:
-        snap = snap.copy()
+    def restore(self, snap: WorldSnapshot, copy: bool = True) -> None:
+        """The world as ``snap`` was. ``copy=False`` adopts the snapshot's arrays instead
+        of copying them (the world then writes into them): only for a snapshot that is
+        this world's own, such as a speculation worker's private copy-on-write map."""
+        if copy:
+            snap = snap.copy()
         self.iteration = snap.iteration
         self.p_global = snap.p_global
-        self.p_view = snap.p_view
-        self.last_ping = snap.last_ping
-        self.last_ping_global = np.max(np.stack(list(snap.last_ping.values())), axis=0)
+        self.p_view = dict(snap.p_view)
+        self.last_ping = dict(snap.last_ping)
+        lp = list(snap.last_ping.values())
+        if not lp:
+            raise ValueError("a snapshot without any vessel's last pings")
+        self.last_ping_global = lp[0].copy()  # the elementwise max over the vessels, one array at a time
+        for a in lp[1:]:
+            np.maximum(self.last_ping_global, a, out=self.last_ping_global)
         self.sensed = snap.sensed
         # a snapshot without the measures (older checkpoints) restarts them from "no ping"
         self.miss = snap.miss if snap.miss is not None else np.ones(self.grid.n)

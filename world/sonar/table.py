@@ -45,6 +45,28 @@ class SETable:
         if not np.all(np.isfinite(self.se)):
             raise ValueError("SE table holds non-finite values")
 
+    @classmethod
+    def checked(cls, **fields) -> "SETable":
+        """A table of arrays that were checked when the table was built (a speculation
+        worker's read-only map of its agent process's table): the axes must fit the SE
+        array, but its values are not read again (one pass over the whole of it)."""
+        unknown = sorted(set(fields) - set(cls.__dataclass_fields__))
+        if unknown:
+            raise ValueError(f"an SE table has no field {unknown[0]!r}")
+        t = object.__new__(cls)
+        for name in cls.__dataclass_fields__:
+            if name in fields:
+                setattr(t, name, fields[name])
+            elif name != "source":
+                raise ValueError(f"an SE table needs {name}")
+            else:
+                t.source = "analytic"
+        expect = (len(t.platform_x), len(t.platform_y), len(t.sonar_depths), len(t.azimuths_deg), len(t.ranges),
+                  len(t.depths))
+        if t.se.shape != expect:
+            raise ValueError(f"SE array has shape {t.se.shape}, axes say {expect}")
+        return t
+
     @property
     def se_min(self) -> float:
         return float(self.se.min())
