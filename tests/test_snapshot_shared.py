@@ -1,0 +1,286 @@
+"""The speculation's snapshot, fetched once per iteration per agent process and shared
+with the workers through files (services.worker.SharedArrays), not piped per alternate.
+
+Answers known independently: the alternates' results of the full-bytes path (the job
+decoded by ``services.worker.run_job`` from ``job_to_bytes``, what ``python -m
+services.worker`` does on another host) and of the in-process library call
+(``run_alternate`` on the snapshot object); the snapshot's arrays as the world made them;
+the iterations a speculation is due (``i % interval == 0``). Real worker processes (the
+fork server), a real router, world and agent processes."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from schemas.codec import encode
+
+
+def _sc(vessels=2, sharing_steps=None):
+    from world.fleet import with_vessels
+    from world.scenarios import load_scenario
+
+    sc = with_vessels(load_scenario("paper-fig15"), vessels)
+    if sharing_steps:
+        sc.speculation.steps = sharing_steps
+    return sc
+
+
+def _jobs(sc, sharing, iterations=5, vid="v0"):
+    """The jobs of one speculation of ``vid`` after ``iterations`` steps of a world of
+    ``sc``'s vessels (every ORG steering), as ``speculate`` makes them."""
+    from org_agent.factory import make_org
+    from org_agent.speculation import Experiment, SpecJob, make_experiments
+    from world.sonar import build_sonar
+    from world.world import World
+
+    table = build_sonar(sc)
+    w = World(sc, table, sharing=sharing)
+    orgs = {v: make_org(sc, w, v) for v in w.vessel_ids}
+    for _ in range(iterations):
+        moves = {v: o.decide(w.sense(v)).move for v, o in orgs.items()}
+        states = w.step(moves)
+        for v, o in orgs.items():
+            o.observe(states[v])
+    org = orgs[vid]
+    exps = [Experiment("none")] + make_experiments(org, w.iteration)
+    assert len(exps) == 3
+    state, snap = org.to_state(), w.snapshot()
+    return table, snap, [SpecJob(state, snap, e, sc.speculation_steps, vid, sharing) for e in exps]
+
+
+def _same(results, reference):
+    assert [r.score for r in results] == [r.score for r in reference]
+    assert [encode(r.knowledge) for r in results] == [encode(r.knowledge) for r in reference]
+    assert [r.path for r in results] == [r.path for r in reference]
+    assert [r.experiment.to_dict() for r in results] == [r.experiment.to_dict() for r in reference]
+
+
+def _arrays(snap) -> dict:
+    out = {"p_global": snap.p_global, "sensed": snap.sensed, "miss": snap.miss, "pings": snap.pings}
+    out.update({f"p_view/{k}": v for k, v in snap.p_view.items()})
+    out.update({f"last_ping/{k}": v for k, v in snap.last_ping.items()})
+    return {k: v.copy() for k, v in out.items()}
+
+
+@pytest.mark.parametrize("sharing", ["map", "none"])
+def test_the_shared_path_gives_the_alternates_of_the_full_bytes_path(sharing):
+    from org_agent.speculation import run_alternate
+    from services.worker import fork_runner, job_to_bytes, result_from_bytes, run_job
+
+    sc = _sc(2)
+    table, snap, jobs = _jobs(sc, sharing)
+    sd = sc.model_dump(mode="json")
+    full = [result_from_bytes(run_job(job_to_bytes(j, sd))) for j in jobs]
+    library = [run_alternate(j, sc, table) for j in jobs]
+    runner = fork_runner(sc, table, tag="t-equal")
+    try:
+        shared = runner(jobs)
+        again = runner(jobs)  # the snapshot file kept from the first call: every alternate starts afresh
+        st = runner.stats()
+        d = runner.shared.store.dir
+        assert d.is_dir() and d.name.startswith(f"orgsearch-shm-{os.getpid()}-t-equal-")
+    finally:
+        runner.close()
+    _same(full, library)
+    _same(shared, full)
+    _same(again, full)
+    assert len({r.score for r in full}) > 1  # the alternates do differ: the comparison can tell
+    # one snapshot file for both calls; per alternate only the small parts were piped
+    assert st["alternates"] == 6 and st["snapshots_shared"] == 1
+    assert st["snapshot_bytes"] >= sum(a.nbytes for a in _arrays(snap).values())
+    # (the internal map here is smaller than SHARE_MIN_BYTES, so it is piped, as before)
+    grid = sum(a.nbytes for a in _arrays(snap).values())
+    assert st["piped_bytes"] / 6 <= len(job_to_bytes(jobs[0], sd)) - 0.95 * grid
+    assert not d.exists()
+
+
+def test_an_alternate_writing_its_world_leaves_the_shared_arrays_unchanged():
+    from org_agent.speculation import SpecJob, run_alternate
+    from services.worker import SharedArrays, _snapshot_from_parts, _snapshot_parts, attach, fork_runner
+
+    sc = _sc(2)
+    table, snap, jobs = _jobs(sc, "map")
+    before = _arrays(snap)
+    store = SharedArrays("t-write")
+    try:
+        small, arrays = _snapshot_parts(snap)
+        ref = store.put("snap", arrays)
+        mine = _snapshot_from_parts(small, ref)  # copy-on-write, as a worker maps it
+        r = run_alternate(SpecJob(jobs[0].org_state, mine, jobs[0].experiment, jobs[0].steps, "v0", "map"), sc,
+                          table, own=True)
+        assert r.score > 0 and not np.array_equal(mine.p_global, before["p_global"])  # it did write its world
+        back = attach(ref)  # a fresh read-only map of the file: as it was written
+        assert sorted(back) == sorted(before)
+        for k, a in before.items():
+            assert back[k].dtype == a.dtype and np.array_equal(back[k], a), k
+        with pytest.raises(ValueError, match="read-only"):
+            back["p_global"][0] = 0.5
+        # the same through real workers: the runner's snapshot file after a speculation
+        runner = fork_runner(sc, table, tag="t-write2")
+        try:
+            runner(jobs)
+            kept = attach(runner.shared._snap_ref)
+            for k, a in before.items():
+                assert np.array_equal(kept[k], a), k
+            t = attach(runner.shared.table_ref["ref"])
+            assert np.array_equal(t["se"], table.se)
+        finally:
+            runner.close()
+    finally:
+        store.close()
+    for k, a in _arrays(snap).items():  # and the agent's own snapshot object
+        assert np.array_equal(a, before[k]), k
+
+
+def test_a_reference_to_a_removed_or_truncated_file_names_the_problem(tmp_path):
+    from services.worker import SharedArrays, SharedError, attach
+
+    store = SharedArrays("t-bad", root=tmp_path)
+    ref = store.put("x", {"a": np.arange(10.0)})
+    assert np.array_equal(attach(ref)["a"], np.arange(10.0))
+    with pytest.raises(SharedError, match="hold 80 bytes, the reference says 81"):
+        attach({**ref, "size": 81})
+    with pytest.raises(SharedError, match="lies outside"):
+        attach({**ref, "arrays": {"a": ["<f8", [11], 0]}})
+    with pytest.raises(SharedError, match="dtype object is not allowed|dtype"):
+        attach({**ref, "arrays": {"a": ["|O", [1], 0]}})
+    with pytest.raises(SharedError, match="needs a path"):
+        attach({"path": ref["path"]})
+    store.drop(ref)
+    with pytest.raises(SharedError, match="are gone"):
+        attach(ref)
+    store.close()
+    assert not any(tmp_path.iterdir())
+
+
+def test_a_directory_left_by_a_killed_owner_is_swept_by_the_next_store(tmp_path):
+    from services.worker import SharedArrays
+
+    code = ("import sys, time, numpy as np; from services.worker import SharedArrays; "
+            f"s = SharedArrays('t-kill', root={str(tmp_path)!r}); s.put('a', {{'a': np.zeros(4)}}); "
+            "print(s.dir, flush=True); time.sleep(60)")
+    p = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True,
+                         env={**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])})
+    try:
+        left = Path(p.stdout.readline().strip())
+        assert left.is_dir() and len(list(left.iterdir())) == 1
+    finally:
+        p.kill()
+        p.wait()
+    assert left.is_dir()  # SIGKILL: nobody removed it
+    mine = SharedArrays("t-sweep", root=tmp_path)
+    try:
+        assert not left.exists() and mine.dir.is_dir()
+    finally:
+        mine.close()
+
+
+# -- over Zenoh: a real router, world and agent process ---------------------------------
+
+def _shared_dir(log: str) -> Path:
+    lines = [ln for ln in log.splitlines() if "map shared arrays from " in ln]
+    assert len(lines) == 1, log[-2000:]
+    return Path(lines[0].rsplit("map shared arrays from ", 1)[1].strip())
+
+
+@pytest.mark.service
+def test_two_vessels_in_one_process_get_one_snapshot_per_iteration_and_its_files_go(tmp_path):
+    from schemas import keys
+    from schemas.messages import StopMsg, to_wire
+    from zenoh_harness import Cluster, scenario_file
+
+    sc, f = scenario_file(tmp_path, 2, 11)
+    interval = sc.speculation.interval
+    due = [i for i in range(1, 11) if i % interval == 0]  # stimuli iterations 0..10
+    assert due == [5, 10]
+    out = tmp_path / "run"
+    c = Cluster(tmp_path, run="snap1", vessels=["v0", "v1"], groups=[["v0", "v1"]])
+    try:
+        c.router()
+        world = c.world(f, out)
+        agent = c.agents(["v0", "v1"])
+        assert world.wait(timeout=25) == 0
+        # the world's "done" tick ends it; the launcher's stop too, if the tick was missed
+        c.session("launcher").put(keys.stop(c.run), to_wire(StopMsg(run=c.run, sender="launcher", iteration=0)))
+        assert agent.wait(timeout=15) == 0
+    finally:
+        c.close()
+    spec = [json.loads(ln) for ln in (out / "speculation.jsonl").read_text().splitlines()]
+    assert sorted((s["iteration"], s["vessel"]) for s in spec) == [(i, v) for i in due for v in ("v0", "v1")]
+    timing = json.loads((out / "timing.json").read_text())
+    assert timing["snapshot_queries"] == len(due)  # not one per vessel: 4
+    log = c.log("agent-v0.v1")
+    fetched = [ln for ln in log.splitlines() if "snapshot of iteration" in ln and "fetched" in ln]
+    assert [int(ln.split("snapshot of iteration ")[1].split()[0]) for ln in fetched] == due
+    assert f"{len(due)} snapshot get(s) ({len(due)} served from the process's cache)" in log
+    d = _shared_dir(log)
+    assert d.name.startswith(f"orgsearch-shm-{agent.pid}-snap1-")
+    assert not d.exists()
+
+
+@pytest.mark.service
+def test_sigterm_removes_the_agent_process_shared_files(tmp_path):
+    from schemas import keys
+    from schemas.messages import Tick, from_wire
+    from zenoh_harness import Cluster, scenario_file, subscribe, wait_for
+
+    sc, f = scenario_file(tmp_path, 2, 40)
+    c = Cluster(tmp_path, run="snap2", vessels=["v0", "v1"], groups=[["v0", "v1"]])
+    try:
+        c.router()
+        ticks = subscribe(c.session("viewer"), keys.tick(c.run), lambda d: from_wire(Tick, d))
+        c.world(f, tmp_path / "run", "--pace", "0.2")
+        agent = c.agents(["v0", "v1"])
+        wait_for(ticks, lambda t: t[1].phase == "stimuli" and t[1].iteration >= 7, timeout=25)
+        d = _shared_dir(c.log("agent-v0.v1"))
+        names = [p.name.split("-", 1)[1] for p in d.iterdir()]
+        # the table, the snapshot of the last speculation (5 or, if this test lags, 10), and
+        # during a speculation the ORG state of the vessel speculating
+        assert "table.bin" in names and len([n for n in names if n.startswith("snap-")]) == 1, names
+        assert all(n in ("table.bin", "org-v0.bin", "org-v1.bin") or n.startswith("snap-") for n in names), names
+        agent.send_signal(signal.SIGTERM)
+        assert agent.wait(timeout=15) == 130
+        assert not d.exists()
+    finally:
+        c.close()
+
+
+@pytest.mark.service
+def test_a_failed_snapshot_is_not_cached_and_each_vessel_gets_its_error(tmp_path):
+    """Two vessels of one frame against a real world waiting at iteration 0: a snapshot
+    the world does not have fails for each vessel with the world's answer (nothing
+    cached), the one it has is fetched once and served to both."""
+    import zenoh  # noqa: F401 - the session below
+
+    from services.agent_service import AgentService, build_frame, fetch_scenario
+    from zenoh_harness import Cluster, scenario_file
+
+    sc, f = scenario_file(tmp_path, 2, 5)
+    c = Cluster(tmp_path, run="snap3")
+    try:
+        c.router()
+        c.world(f, tmp_path / "run", "--start-timeout", "60")
+        s = c.session()
+        info = fetch_scenario(s, c.run, timeout_s=20)
+        frame = build_frame(info, "inproc")
+        a, b = (AgentService(s, c.run, v, workers="inproc", snapshot_timeout_s=5) for v in ("v0", "v1"))
+        a._build(info, frame)
+        b._build(info, frame)
+        for svc in (a, b):
+            with pytest.raises(TimeoutError, match="the world has no snapshot of iteration 7"):
+                svc._snapshot(7)
+        assert frame.snapshots.gets == 2 and frame.snapshots.hits == 0
+        first = a._snapshot(0)
+        assert b._snapshot(0) is first and first.iteration == 0
+        assert frame.snapshots.gets == 3 and frame.snapshots.hits == 1
+        frame.snapshots.seen(0)
+        assert frame.snapshots.snapshot is first  # the same iteration again: kept
+    finally:
+        c.close()
