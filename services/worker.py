@@ -484,9 +484,9 @@ def spawn_runner(scenario: Scenario, cmd: list[str] | None = None):
 
 
 def _pool_job(args):
-    job, scenario_json = args
+    job, scenario_json = args  # unpickled in this worker: its arrays are its own
     scenario = Scenario.model_validate_json(scenario_json)
-    return run_alternate(job, scenario, build_sonar(scenario))
+    return run_alternate(job, scenario, build_sonar(scenario), own=True)
 
 
 def pool_runner(scenario: Scenario, pool):

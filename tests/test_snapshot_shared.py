@@ -101,6 +101,38 @@ def test_the_shared_path_gives_the_alternates_of_the_full_bytes_path(sharing):
     assert not d.exists()
 
 
+def test_the_spawned_worker_on_the_full_bytes_gives_the_same_alternates():
+    """``python -m services.worker`` per alternate, the job on stdin (the path of a worker
+    on another host): the results of the in-process library call."""
+    from org_agent.speculation import run_alternate
+    from services.worker import spawn_runner
+
+    sc = _sc(2)
+    table, snap, jobs = _jobs(sc, "map")
+    _same(spawn_runner(sc)(jobs), [run_alternate(j, sc, table) for j in jobs])
+
+
+def test_a_local_run_with_speculation_processes_is_the_run_without(tmp_path):
+    """``run --local`` with ``speculation.processes`` (pool_runner: the alternates in a
+    process pool, the jobs pickled) writes the run of the in-process runner."""
+    from services.runs.local import run_local
+
+    sc = _sc(2)
+    sc.run.iterations = 6  # a speculation at 5
+    runs = {}
+    for procs in (False, True):
+        x = sc.model_copy(deep=True)
+        x.speculation.processes = procs
+        runs[procs] = run_local(x, tmp_path / str(procs), plots=False)
+    drop = ("wall_s", "speculation_wall_share")
+    assert {k: v for k, v in runs[True].items() if k not in drop} == {k: v for k, v in runs[False].items()
+                                                                      if k not in drop}
+    for f in ("trajectory.jsonl", "decisions.jsonl", "rules.jsonl"):
+        assert (tmp_path / "True" / f).read_text() == (tmp_path / "False" / f).read_text(), f
+    spec = [json.loads(ln) for ln in (tmp_path / "True" / "speculation.jsonl").read_text().splitlines()]
+    assert [(e["iteration"], len(e["scores"])) for e in spec] == [(5, 3), (5, 3)]
+
+
 def test_an_alternate_writing_its_world_leaves_the_shared_arrays_unchanged():
     from org_agent.speculation import SpecJob, run_alternate
     from services.worker import SharedArrays, _snapshot_from_parts, _snapshot_parts, attach, fork_runner
@@ -220,6 +252,12 @@ def test_two_vessels_in_one_process_get_one_snapshot_per_iteration_and_its_files
     fetched = [ln for ln in log.splitlines() if "snapshot of iteration" in ln and "fetched" in ln]
     assert [int(ln.split("snapshot of iteration ")[1].split()[0]) for ln in fetched] == due
     assert f"{len(due)} snapshot get(s) ({len(due)} served from the process's cache)" in log
+    from services.bench.system import speculation_traffic
+
+    t = speculation_traffic(tmp_path / "logs")
+    assert (t["gets"], t["hits"], t["alternates"], t["snapshot_files"]) == (2, 2, 2 * 2 * 3, 2)
+    # the files hold the arrays the world sent (less msgpack's framing and the small parts)
+    assert 0.9 * timing["snapshot_bytes"] < t["snapshot_bytes"] < timing["snapshot_bytes"]
     d = _shared_dir(log)
     assert d.name.startswith(f"orgsearch-shm-{agent.pid}-snap1-")
     assert not d.exists()

@@ -11,13 +11,19 @@ server and multiprocessing's resource tracker), sampled every 0.2 s while they r
 apart, the speculation workers (the fork servers' children, a few tens of ms each): how
 many were seen and the largest VmHWM of one (most of it pages shared with its fork
 server, so a sum over workers would count the same memory hundreds of times). The
-router lives in the bench's own process and is not counted."""
+router lives in the bench's own process and is not counted.
+
+What the speculation moves: the snapshot bytes the world sent per speculation
+iteration and the number of gets (the world's ``timing.json``), and from the agent
+processes' logs the job bytes piped per alternate and the bytes written once into
+shared files (:mod:`services.worker`)."""
 
 from __future__ import annotations
 
 import json
 import math
 import os
+import re
 import tempfile
 import threading
 import time
@@ -100,6 +106,24 @@ class PeakRss:
         return [kb for p, kb in self.peaks.items() if self.depth.get(p, 0) >= 2]
 
 
+_SPEC_LINE = re.compile(r"speculation: (\d+) snapshot get\(s\) \((\d+) served from the process's cache\), "
+                        r"(\d+) alternates, (\d+) bytes piped \(\d+ per alternate\), (\d+) snapshot file\(s\) of "
+                        r"(\d+) bytes shared, table (\d+) bytes shared")
+
+
+def speculation_traffic(logs_dir: Path) -> dict:
+    """The agent processes' closing ``speculation:`` lines (services.agent_service.Frame)
+    summed: gets, cache hits, alternates, bytes piped, snapshot files and bytes shared,
+    table bytes shared. Zeros for logs without the line (an agent of an older tree)."""
+    keys = ("gets", "hits", "alternates", "piped_bytes", "snapshot_files", "snapshot_bytes", "table_bytes")
+    out = dict.fromkeys(keys, 0)
+    for f in sorted(Path(logs_dir).glob("agent-*.log")):
+        for m in _SPEC_LINE.finditer(f.read_text(errors="replace")):
+            for k, v in zip(keys, m.groups()):
+                out[k] += int(v)
+    return out
+
+
 def scaled_side_km(k: int, grid: int | None = None, base_km: float = 16.0) -> float:
     """The side of the square area for ``k`` vessels: ``grid`` km when given (``--grid N``:
     N x N columns of the scenario's 1 km cells), else the paper area (16 km for up to four
@@ -155,10 +179,13 @@ def system_bench(iterations: int | None = None, fleet=(1, 3, 8), scenario: str =
             total = time.perf_counter() - t0
             t = json.loads((run_dir / "timing.json").read_text())
             agents = sorted(n for n in procs if n.startswith("agent-"))
+            spec = speculation_traffic(run_dir / "logs")
+            due = sum(1 for i in range(1, s["iterations"]) if i % sc.speculation.interval == 0) \
+                if sc.speculation.enabled else 0
             results[k] = {"iterations": s["iterations"], "total_s": total, "agent_processes": len(agents),
                           "peak_rss_mb": rss.total_mb, "long_lived_processes": rss.long_lived,
                           "workers_seen": len(rss.workers), "worker_peak_rss_mb": max(rss.workers, default=0) / 1024,
-                          **t}
+                          "speculation_iterations": due, "speculation": spec, **t}
             area = f"{sc.grid.size_m[0] / 1000:.0f} x {sc.grid.size_m[1] / 1000:.0f} km"
             results[k]["area_km"] = [sc.grid.size_m[0] / 1000, sc.grid.size_m[1] / 1000]
             out(f"{scenario} {k} vessel(s) on {area} in {len(agents)} agent process(es), {s['iterations']} iterations, "
@@ -167,4 +194,10 @@ def system_bench(iterations: int | None = None, fleet=(1, 3, 8), scenario: str =
                 f"run {t['wall_s']:5.1f} s, total with start-up {total:5.1f} s, t90 {s['t90']}, "
                 f"peak RSS {rss.total_mb:5.0f} MB over {rss.long_lived} long-lived processes "
                 f"(+{len(rss.workers)} workers seen, each at most {max(rss.workers, default=0) / 1024:.0f} MB)")
+            if due and "snapshot_bytes" in t:
+                out(f"  snapshot over Zenoh {t['snapshot_bytes'] / due / 1e6:.1f} MB per speculation iteration "
+                    f"({t['snapshot_queries'] / due:.1f} gets); piped "
+                    f"{spec['piped_bytes'] / max(1, spec['alternates']) / 1e3:.1f} kB per alternate "
+                    f"({spec['alternates']} alternates); shared files {spec['snapshot_bytes'] / due / 1e6:.1f} MB "
+                    f"of snapshot per speculation iteration, table {spec['table_bytes'] / 1e6:.0f} MB once per process")
     return results

@@ -80,7 +80,7 @@ def cmd_bench(args) -> int:
                 return 2
         try:
             res = system_bench(iterations=args.iterations, fleet=fleet, agent_processes=args.agent_processes,
-                               scale=bool(args.vessels), grid=args.grid)
+                               scale=bool(args.vessels), grid=args.grid, scenario=args.scenario or "paper-fig15")
         except ValueError as e:
             import sys
 
