@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import atexit
 import logging
+import math
 import mmap
 import os
 import shutil
@@ -56,7 +57,7 @@ from pathlib import Path
 import numpy as np
 
 from org_agent.speculation import Experiment, SpecJob, SpecResult, run_alternate
-from schemas.codec import CodecError, check_shape, decode, encode
+from schemas.codec import decode, encode
 from schemas.scenario import Scenario
 from world.sonar import build_sonar
 from world.sonar.table import SETable
@@ -209,19 +210,21 @@ def attach(ref, writable: bool = False) -> dict[str, np.ndarray]:
             raise SharedError(f"shared array {key!r} of {path}: expected [dtype, shape, offset], got {str(spec)[:80]}")
         try:
             dt = np.dtype(spec[0])
-            check_shape(spec[1])
-        except (TypeError, ValueError, CodecError) as e:
+        except (TypeError, ValueError) as e:
             raise SharedError(f"shared array {key!r} of {path}: {e}") from None
         if dt.kind not in _KINDS:
             raise SharedError(f"shared array {key!r} of {path}: dtype {dt} is not allowed")
-        count = int(np.prod(spec[1], dtype=np.int64)) if spec[1] else 1
+        shape = spec[1]
+        if not (isinstance(shape, list) and len(shape) <= 32 and all(type(n) is int and n >= 0 for n in shape)):
+            raise SharedError(f"shared array {key!r} of {path}: malformed shape {str(shape)[:80]}")
+        count = math.prod(shape)  # Python integers: the file's size bounds it below
         off = spec[2]
         if off < 0 or off % _ALIGN or off + count * dt.itemsize > size:
             raise SharedError(f"shared array {key!r} lies outside the {size} bytes of {path}")
         if count == 0:
-            a = np.zeros(spec[1], dtype=dt)
+            a = np.zeros(shape, dtype=dt)
         else:
-            a = np.frombuffer(mm, dtype=dt, count=count, offset=off).reshape(spec[1])
+            a = np.frombuffer(mm, dtype=dt, count=count, offset=off).reshape(shape)
         out[key] = a
     return out
 
@@ -274,8 +277,8 @@ def shared_job_to_bytes(job: SpecJob, scenario_dict: dict, snapshot_ref: dict, s
                         table_ref: dict | None = None) -> bytes:
     """The job with its grid-sized arrays left in shared files: the snapshot's
     (``snapshot_ref``, :class:`SharedArrays` ``put`` of its arrays), the ORG state's big
-    ones (``state_ref``) and the sonar table (``table_ref``: {"ref", "source"}; None: the
-    worker builds it)."""
+    ones (``state_ref``) and the sonar table (``table_ref``: {"ref", "source", "se_min",
+    "se_max"}; None: the worker builds it)."""
     small, _ = _snapshot_parts(job.snapshot)
     state, big = _split_state(job.org_state)
     if big and state_ref is None:
@@ -301,7 +304,8 @@ def _job_from_dict(d: dict) -> tuple[SpecJob, Scenario, SETable]:
         snap = WorldSnapshot.from_dict(d["snapshot"])
     if "table_shared" in d:
         t = d["table_shared"]
-        table = SETable.checked(**attach(t["ref"]), source=str(t["source"]))
+        table = SETable.checked(**attach(t["ref"]), source=str(t["source"]), se_min=float(t["se_min"]),
+                                se_max=float(t["se_max"]))
     else:
         table = build_sonar(scenario)
     job = SpecJob(state, snap, Experiment.from_dict(d["experiment"]), int(d["steps"]), d["vessel_id"], d["sharing"])
@@ -350,16 +354,18 @@ class _ForkPool:
             parent.send_bytes(data)
             procs.append((p, parent))
         self.spawned += len(procs)
-        out = []
-        for p, conn in procs:
+        out, dead = [], None
+        for p, conn in procs:  # every worker is waited for before the caller drops their files
             try:
                 out.append(conn.recv_bytes())
             except EOFError:
                 p.join()
-                raise RuntimeError(f"speculation worker {p.pid} died (exit code {p.exitcode})") from None
+                dead = dead or f"speculation worker {p.pid} died (exit code {p.exitcode})"
             conn.close()
         for p, _ in procs:
             p.join()
+        if dead:
+            raise RuntimeError(dead)
         return out
 
 
@@ -385,7 +391,8 @@ class _Shared:
             log.info("speculation workers map shared arrays from %s", self.store.dir)
             if self.table is not None:
                 self.table_ref = {"ref": self.store.put("table", _table_arrays(self.table)),
-                                  "source": str(self.table.source)}
+                                  "source": str(self.table.source), "se_min": self.table.se_min,
+                                  "se_max": self.table.se_max}
         return self.store
 
     def payloads(self, jobs: list[SpecJob], sd: dict) -> tuple[list[bytes], list[dict]]:

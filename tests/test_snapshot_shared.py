@@ -183,8 +183,14 @@ def test_a_reference_to_a_removed_or_truncated_file_names_the_problem(tmp_path):
         attach({**ref, "arrays": {"a": ["<f8", [11], 0]}})
     with pytest.raises(SharedError, match="dtype object is not allowed|dtype"):
         attach({**ref, "arrays": {"a": ["|O", [1], 0]}})
+    with pytest.raises(SharedError, match="malformed shape"):
+        attach({**ref, "arrays": {"a": ["<f8", [-1], 0]}})
     with pytest.raises(SharedError, match="needs a path"):
         attach({"path": ref["path"]})
+    # no bound but the file's: a 256 x 256 grid's SE table has more elements than a wire message may
+    big = store.put("big", {"b": np.ones((1 << 24) + 1, dtype=bool)})
+    assert attach(big)["b"].shape == ((1 << 24) + 1,) and bool(attach(big)["b"][-1])
+    store.drop(big)
     store.drop(ref)
     with pytest.raises(SharedError, match="are gone"):
         attach(ref)
@@ -322,3 +328,48 @@ def test_a_failed_snapshot_is_not_cached_and_each_vessel_gets_its_error(tmp_path
         assert frame.snapshots.snapshot is first  # the same iteration again: kept
     finally:
         c.close()
+
+
+def test_the_depth_rows_per_level_are_those_of_every_cell():
+    """World.depth_idx, found per level and repeated over the columns, is the table's
+    nearest target depth of every cell's own depth (the whole-grid formula)."""
+    from world.sonar import build_sonar
+    from world.world import World
+
+    sc = _sc(2)
+    for depths in ([15.0 * k for k in range(13)], [5.0, 100.0, 101.0], [190.0]):
+        x = sc.model_copy(deep=True)
+        x.grid.depths_m = depths
+        w = World(x, build_sonar(x))
+        whole = np.abs(np.abs(w.positions[:, 2])[:, None] - w.table.depths[None, :]).argmin(axis=1)
+        assert w.depth_idx.shape == (w.grid.n,) and np.array_equal(w.depth_idx, whole)
+
+
+def test_a_worker_table_is_the_built_table():
+    from services.worker import SharedArrays, _table_arrays, attach
+    from world.sonar import build_sonar
+    from world.sonar.table import SETable
+
+    sc = _sc(1)
+    built = build_sonar(sc)
+    store = SharedArrays("t-table")
+    try:
+        ref = store.put("table", _table_arrays(built))
+        t = SETable.checked(**attach(ref), source=built.source, se_min=built.se_min, se_max=built.se_max)
+        assert (t.se_min, t.se_max) == (float(built.se.min()), float(built.se.max()))
+        u = SETable.checked(**attach(ref))  # no extremes given: read from the map
+        assert (u.se_min, u.se_max) == (t.se_min, t.se_max)
+        for f in ("platform_x", "platform_y", "sonar_depths", "azimuths_deg", "ranges", "depths", "se"):
+            assert np.array_equal(getattr(t, f), getattr(built, f)), f
+        assert np.array_equal(t.lookup(3000.0, 5000.0, 10.0, np.array([0.0, 95.0]), np.array([500.0, 5500.0]),
+                                       np.array([0, 2])),
+                              built.lookup(3000.0, 5000.0, 10.0, np.array([0.0, 95.0]), np.array([500.0, 5500.0]),
+                                           np.array([0, 2])))
+        with pytest.raises(ValueError, match="SE array has shape"):
+            SETable.checked(**{**attach(ref), "depths": built.depths[:-1]})
+        with pytest.raises(ValueError, match="needs se"):
+            SETable.checked(**{k: v for k, v in attach(ref).items() if k != "se"})
+        with pytest.raises(ValueError, match="no field 'colour'"):
+            SETable.checked(**attach(ref), colour=1)
+    finally:
+        store.close()

@@ -144,7 +144,10 @@ class World:
         self._xc, self._yc, self._iz = self.grid.xc, self.grid.yc, np.arange(self.grid.nz)
         self.prior = self.grid.prior(scenario.grid)
         self.rxss = self.grid.false_target_mask(scenario.grid)
-        self.depth_idx = self.table.depth_index(-self.positions[:, 2])
+        # the table's depth row of every cell: the same for every column, so found per
+        # level and repeated (not a cells x table-depths array of distances)
+        nz = self.grid.nz
+        self.depth_idx = np.tile(self.table.depth_index(-self.positions[:nz, 2]), self.grid.nx * self.grid.ny)
         self.vessel_ids = [v.id for v in scenario.vessels]
         #: shared modes: a vessel senses the map as the others' next pings will leave it
         self.claims = scenario.sensing.claims

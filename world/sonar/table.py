@@ -14,6 +14,7 @@ position, sonar depth, azimuth and target depth are used and range is interpolat
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 import numpy as np
 
 __all__ = ["SETable", "platform_axis"]
@@ -46,10 +47,11 @@ class SETable:
             raise ValueError("SE table holds non-finite values")
 
     @classmethod
-    def checked(cls, **fields) -> "SETable":
+    def checked(cls, se_min: float | None = None, se_max: float | None = None, **fields) -> "SETable":
         """A table of arrays that were checked when the table was built (a speculation
         worker's read-only map of its agent process's table): the axes must fit the SE
-        array, but its values are not read again (one pass over the whole of it)."""
+        array, but its values are not read again (a pass over the whole of it), nor for
+        its extremes when the builder's ``se_min`` and ``se_max`` are given."""
         unknown = sorted(set(fields) - set(cls.__dataclass_fields__))
         if unknown:
             raise ValueError(f"an SE table has no field {unknown[0]!r}")
@@ -65,13 +67,18 @@ class SETable:
                   len(t.depths))
         if t.se.shape != expect:
             raise ValueError(f"SE array has shape {t.se.shape}, axes say {expect}")
+        if se_min is not None:
+            t.se_min = float(se_min)
+        if se_max is not None:
+            t.se_max = float(se_max)
         return t
 
-    @property
+    @cached_property
     def se_min(self) -> float:
+        """The least SE (one pass over the table, then kept: a table is not changed once built)."""
         return float(self.se.min())
 
-    @property
+    @cached_property
     def se_max(self) -> float:
         return float(self.se.max())
 
