@@ -390,9 +390,12 @@ class _Shared:
             self.store = SharedArrays(self.tag)
             log.info("speculation workers map shared arrays from %s", self.store.dir)
             if self.table is not None:
-                self.table_ref = {"ref": self.store.put("table", _table_arrays(self.table)),
-                                  "source": str(self.table.source), "se_min": self.table.se_min,
-                                  "se_max": self.table.se_max}
+                t = self.table
+                self.table_ref = {"ref": self.store.put("table", _table_arrays(t)), "source": str(t.source),
+                                  "se_min": t.se_min, "se_max": t.se_max}
+                # the process keeps one copy of the table, not two: its own SE array becomes a
+                # read-only map of the file (the same values; a table is not changed once built)
+                t.se = attach(self.table_ref["ref"])["se"]
         return self.store
 
     def payloads(self, jobs: list[SpecJob], sd: dict) -> tuple[list[bytes], list[dict]]:
@@ -445,7 +448,8 @@ class _Shared:
 def fork_runner(scenario: Scenario, table: SETable | None = None, tag: str = "", shared: bool = True):
     """A speculation runner (org_agent.speculation.Runner) of forked worker processes.
     ``shared``: the jobs' grid-sized arrays go through shared files (module docstring;
-    ``table``: the scenario's SE table, shared too, else each worker builds it), not
+    ``table``: the scenario's SE table, shared too, else each worker builds it; once
+    written, the table's own SE array is replaced by a read-only map of the file), not
     the pipes. ``run.close()`` removes the files (also done at exit); ``run.stats()``
     counts alternates, bytes piped and shared."""
     pool = _ForkPool()

@@ -136,6 +136,7 @@ def test_a_local_run_with_speculation_processes_is_the_run_without(tmp_path):
 def test_an_alternate_writing_its_world_leaves_the_shared_arrays_unchanged():
     from org_agent.speculation import SpecJob, run_alternate
     from services.worker import SharedArrays, _snapshot_from_parts, _snapshot_parts, attach, fork_runner
+    from world.sonar import build_sonar
 
     sc = _sc(2)
     table, snap, jobs = _jobs(sc, "map")
@@ -161,8 +162,11 @@ def test_an_alternate_writing_its_world_leaves_the_shared_arrays_unchanged():
             kept = attach(runner.shared._snap_ref)
             for k, a in before.items():
                 assert np.array_equal(kept[k], a), k
+            fresh = build_sonar(sc).se
             t = attach(runner.shared.table_ref["ref"])
-            assert np.array_equal(t["se"], table.se)
+            assert np.array_equal(t["se"], fresh)
+            # the runner's own table now reads the file too (one copy per process), read-only
+            assert np.array_equal(table.se, fresh) and not table.se.flags.writeable
         finally:
             runner.close()
     finally:
