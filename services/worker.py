@@ -52,6 +52,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import weakref
 from pathlib import Path
 
 import numpy as np
@@ -149,7 +150,11 @@ class SharedArrays:
         self._seq += 1
         path = self.dir / f"{self._seq:06d}-{name}.bin"
         spec, off = {}, 0
-        with open(path, "xb") as f:
+        try:
+            f = open(path, "xb")
+        except OSError as e:
+            raise SharedError(f"cannot write shared arrays {path}: {e.strerror}") from None
+        try:
             for key, a in arrays.items():
                 a = np.ascontiguousarray(a)
                 if a.dtype.kind not in _KINDS:
@@ -162,6 +167,13 @@ class SharedArrays:
                 if a.size:
                     a.tofile(f)
                 off += a.nbytes
+            f.close()
+        except BaseException as e:  # a full /dev/shm, say: no half-written file stays
+            f.close()
+            path.unlink(missing_ok=True)
+            if isinstance(e, OSError):
+                raise SharedError(f"cannot write shared arrays {path}: {e.strerror or e}") from None
+            raise
         os.chmod(path, 0o400)
         self.files += 1
         self.bytes += off
@@ -375,10 +387,11 @@ class _Shared:
     replaced when another comes), the ORG state's big arrays (per speculation). Counts
     what it wrote and what it piped."""
 
-    def __init__(self, table: SETable | None, tag: str):
-        self.table, self.tag = table, tag
+    def __init__(self, table: SETable | None, tag: str, root=None):
+        self.table, self.tag, self.root = table, tag, root
         self.store: SharedArrays | None = None
         self.table_ref = None
+        # the snapshot whose file is kept, weakly: the agent's cache decides how long it lives
         self._snap, self._snap_ref = None, None
         self.snapshots = 0  # snapshot files written
         self.snapshot_bytes = 0
@@ -387,7 +400,7 @@ class _Shared:
 
     def _open(self) -> SharedArrays:
         if self.store is None:
-            self.store = SharedArrays(self.tag)
+            self.store = SharedArrays(self.tag, self.root)
             log.info("speculation workers map shared arrays from %s", self.store.dir)
             if self.table is not None:
                 t = self.table
@@ -400,20 +413,24 @@ class _Shared:
 
     def payloads(self, jobs: list[SpecJob], sd: dict) -> tuple[list[bytes], list[dict]]:
         """(one job's bytes per alternate, the files to drop after this speculation)."""
+        if not jobs:
+            return [], []
         store = self._open()
         snaps = {id(j.snapshot): j.snapshot for j in jobs}
-        if len(snaps) != 1 or jobs[0].snapshot is not self._snap:
+        kept = self._snap() if self._snap is not None else None
+        if len(snaps) != 1 or jobs[0].snapshot is not kept:
             self.drop_snapshot()
+            kept = None
         refs, temp = {}, []
         for k, snap in snaps.items():
-            if snap is self._snap:
+            if snap is kept:
                 refs[k] = self._snap_ref
                 continue
             refs[k] = store.put(f"snap-{snap.iteration}", _snapshot_parts(snap)[1])
             self.snapshots += 1
             self.snapshot_bytes += refs[k]["size"]
-            if len(snaps) == 1:
-                self._snap, self._snap_ref = snap, refs[k]  # kept for the next vessel's speculation
+            if len(snaps) == 1:  # kept for the next vessel's speculation on it
+                self._snap, self._snap_ref = weakref.ref(snap), refs[k]
             else:
                 temp.append(refs[k])
         states = {}
@@ -445,16 +462,19 @@ class _Shared:
                 "table_bytes": 0 if self.table_ref is None else self.table_ref["ref"]["size"]}
 
 
-def fork_runner(scenario: Scenario, table: SETable | None = None, tag: str = "", shared: bool = True):
+def fork_runner(scenario: Scenario, table: SETable | None = None, tag: str = "", shared: bool = True,
+                root: str | Path | None = None):
     """A speculation runner (org_agent.speculation.Runner) of forked worker processes.
     ``shared``: the jobs' grid-sized arrays go through shared files (module docstring;
     ``table``: the scenario's SE table, shared too, else each worker builds it; once
     written, the table's own SE array is replaced by a read-only map of the file), not
-    the pipes. ``run.close()`` removes the files (also done at exit); ``run.stats()``
-    counts alternates, bytes piped and shared."""
+    the pipes; ``root``: where their directory goes (default :func:`shm_root`). If the
+    files cannot be written (no room, no such folder) a speculation's jobs go whole down
+    the pipes, with a warning. ``run.close()`` removes the files (also done at exit);
+    ``run.stats()`` counts alternates, bytes piped and shared."""
     pool = _ForkPool()
     sd = scenario.model_dump(mode="json")
-    share = _Shared(table, tag)
+    share = _Shared(table, tag, root)
 
     def run(jobs: list[SpecJob]) -> list[SpecResult]:
         if not shared:
@@ -462,7 +482,13 @@ def fork_runner(scenario: Scenario, table: SETable | None = None, tag: str = "",
             share.alternates += len(data)
             share.piped_bytes += sum(len(b) for b in data)
             return [result_from_bytes(b) for b in pool.run(data)]
-        data, temp = share.payloads(jobs, sd)
+        try:
+            data, temp = share.payloads(jobs, sd)
+        except (SharedError, OSError) as e:  # no room in /dev/shm: this speculation goes through the pipes
+            log.warning("speculation: %s; piping the whole jobs", e)
+            data, temp = [job_to_bytes(j, sd) for j in jobs], []
+            share.alternates += len(data)
+            share.piped_bytes += sum(len(b) for b in data)
         try:
             return [result_from_bytes(b) for b in pool.run(data)]
         finally:

@@ -101,6 +101,24 @@ def test_the_shared_path_gives_the_alternates_of_the_full_bytes_path(sharing):
     assert not d.exists()
 
 
+def test_without_room_for_the_files_the_jobs_go_whole_down_the_pipes(tmp_path, caplog):
+    from services.worker import fork_runner, job_to_bytes, result_from_bytes, run_job
+
+    sc = _sc(2)
+    table, snap, jobs = _jobs(sc, "map")
+    sd = sc.model_dump(mode="json")
+    (tmp_path / "not-a-folder").write_text("")
+    runner = fork_runner(sc, table, root=tmp_path / "not-a-folder")
+    try:
+        with caplog.at_level("WARNING", logger="orgsearch.worker"):
+            got = runner(jobs)
+    finally:
+        runner.close()
+    _same(got, [result_from_bytes(run_job(job_to_bytes(j, sd))) for j in jobs])
+    assert runner.stats()["piped_bytes"] == sum(len(job_to_bytes(j, sd)) for j in jobs)
+    assert "not-a-folder" in caplog.text and "piping the whole jobs" in caplog.text
+
+
 def test_the_spawned_worker_on_the_full_bytes_gives_the_same_alternates():
     """``python -m services.worker`` per alternate, the job on stdin (the path of a worker
     on another host): the results of the in-process library call."""
