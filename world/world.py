@@ -144,7 +144,10 @@ class World:
         self._xc, self._yc, self._iz = self.grid.xc, self.grid.yc, np.arange(self.grid.nz)
         self.prior = self.grid.prior(scenario.grid)
         self.rxss = self.grid.false_target_mask(scenario.grid)
-        self.depth_idx = self.table.depth_index(-self.positions[:, 2])
+        # the table's depth row of every cell: the same for every column, so found per
+        # level and repeated (not a cells x table-depths array of distances)
+        nz = self.grid.nz
+        self.depth_idx = np.tile(self.table.depth_index(-self.positions[:nz, 2]), self.grid.nx * self.grid.ny)
         self.vessel_ids = [v.id for v in scenario.vessels]
         #: shared modes: a vessel senses the map as the others' next pings will leave it
         self.claims = scenario.sensing.claims
@@ -240,13 +243,22 @@ class World:
         return WorldSnapshot(self.iteration, self.p_global, self.p_view, self.last_ping, self.sensed,
                              dict(self.vessels), list(self.active), self.miss, self.pings).copy()
 
-    def restore(self, snap: WorldSnapshot) -> None:
-        snap = snap.copy()
+    def restore(self, snap: WorldSnapshot, copy: bool = True) -> None:
+        """The world as ``snap`` was. ``copy=False`` adopts the snapshot's arrays instead
+        of copying them (the world then writes into them): only for a snapshot that is
+        this world's own, such as a speculation worker's private copy-on-write map."""
+        if copy:
+            snap = snap.copy()
         self.iteration = snap.iteration
         self.p_global = snap.p_global
-        self.p_view = snap.p_view
-        self.last_ping = snap.last_ping
-        self.last_ping_global = np.max(np.stack(list(snap.last_ping.values())), axis=0)
+        self.p_view = dict(snap.p_view)
+        self.last_ping = dict(snap.last_ping)
+        lp = list(snap.last_ping.values())
+        if not lp:
+            raise ValueError("a snapshot without any vessel's last pings")
+        self.last_ping_global = lp[0].copy()  # the elementwise max over the vessels, one array at a time
+        for a in lp[1:]:
+            np.maximum(self.last_ping_global, a, out=self.last_ping_global)
         self.sensed = snap.sensed
         # a snapshot without the measures (older checkpoints) restarts them from "no ping"
         self.miss = snap.miss if snap.miss is not None else np.ones(self.grid.n)
