@@ -29,6 +29,8 @@ def _dpos(v2) -> np.ndarray:
 
 def self_reflect(core: Core, v_intended, v_prev):
     """(velocity to request (2,), predicted change (2,) or None)."""
+    if not core.can_react(CONSTRAINT_TYPE):  # no constraint rule: nothing reacts
+        return np.asarray(v_intended, dtype=float), None
     delta = np.asarray(v_intended, dtype=float) - np.asarray(v_prev, dtype=float)
     cond = PropertyObject(CONSTRAINT_TYPE).set(P.DPOS, _dpos(delta))
     r = core.react(cond.as_batch())
@@ -42,6 +44,8 @@ def self_reflect(core: Core, v_intended, v_prev):
 def internal_longterm(core: Core, state: PropertyObject):
     """REACT to the ORG's current state as an INTERNAL|LT stimulus (internal instincts):
     the Reaction, or None when nothing reacts."""
+    if not core.can_react(INTERNAL | LONGTERM):
+        return None
     s = state.copy()
     s.type = INTERNAL | LONGTERM
     r = core.react(s.as_batch())

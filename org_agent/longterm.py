@@ -64,7 +64,7 @@ def reach_waypoints(core: Core, org_xy, radius_m: float) -> list[int]:
         if np.hypot(pos[0] - org_xy[0], pos[1] - org_xy[1]) > radius_m:
             break
         row.items[j].condition.set(P.PROB, 0.0)
-        row.changed()
+        row.changed(effects=False)  # a static goal has no effect
         out.append(row.ids[j])
         j = current_waypoint(core)
     return out
@@ -87,7 +87,7 @@ def longterm_reaction(core: Core, space: PropertySpace, org_xy, internal_map: np
         mo.condition.values[space.cols(P.DIST)] = float(np.hypot(pos[0] - org_xy[0], pos[1] - org_xy[1]))
         if mo.cell >= 0 and np.isfinite(internal_map[mo.cell]):
             mo.condition.values[space.cols(P.PROB)] = internal_map[mo.cell]
-    row.changed()
+    row.changed(effects=False)  # goals have no effect: the long-term rules' plans stay
     batch = StimulusBatch(GOAL_TYPE, np.stack([row.items[j].condition.active for j in goals]),
                           np.stack([row.items[j].condition.values for j in goals]))
     r = core.react(batch)

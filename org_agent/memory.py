@@ -90,6 +90,9 @@ class Row:
         self.ids: list[int] = []
         self._cache = None
         self._plans: dict = {}
+        # what REACT caches over the clusters with an effect only (their slots, membership
+        # and reaction plans, their types): kept by changed(effects=False)
+        self._eplans: dict = {}
         # plans by everything they are computed from (the clusters' arrays, the input's
         # active set and type), kept across changes: a change to other clusters of the
         # row (a goal refreshed or learned) leaves the plans of its rules valid
@@ -98,9 +101,25 @@ class Row:
     def __len__(self):
         return len(self.items)
 
-    def changed(self):
+    def changed(self, effects: bool = True):
+        """Drop what is cached over the row's clusters. ``effects=False``: the change
+        touched only clusters without an effect (before and after: a goal refreshed,
+        learned, merged or replaced by another goal, a waypoint reached), so the slots
+        of the clusters with an effect and their contents are as they were and what is
+        cached over them alone stays."""
         self._cache = None
         self._plans = {}
+        if effects:
+            self._eplans = {}
+
+    def effect_types(self) -> frozenset:
+        """The condition types of the clusters with an effect (an input of another type
+        matches none of them: REACT gives m 0, a null reaction)."""
+        t = self._eplans.get("types")
+        if t is None:
+            types = self.arrays()[2]
+            self._eplans["types"] = t = frozenset(int(types[j]) for j in self.selection(True))
+        return t
 
     def arrays(self):
         if self._cache is None:
@@ -119,12 +138,12 @@ class Row:
     def selection(self, effect_only: bool) -> np.ndarray:
         """Slots of the clusters REACT (``effect_only``: those with an effect) or
         LEARN / RECALL compare an input to."""
-        key = ("sel", effect_only)
-        sel = self._plans.get(key)
+        cache = self._eplans if effect_only else self._plans
+        sel = cache.get("sel")
         if sel is None:
             has = self.arrays()[5]
             sel = np.flatnonzero(has) if effect_only else np.arange(len(self))
-            self._plans[key] = sel = _frozen(sel)[0]
+            cache["sel"] = sel = _frozen(sel)[0]
         return sel
 
     def _content_plan(self, key: tuple, build):
@@ -139,7 +158,8 @@ class Row:
         """Eq. 2 prepared for inputs of one active set and type (text variant)."""
         u_active = np.asarray(u_active, dtype=bool)
         key = ("m", id(space), effect_only, int(u_type), u_active.tobytes())
-        plan = self._plans.get(key)
+        cache = self._eplans if effect_only else self._plans
+        plan = cache.get(key)
         if plan is None:
             cv, ca, types, _, _, _ = self.arrays()
             sel = self.selection(effect_only)
@@ -153,13 +173,13 @@ class Row:
                 return pl
 
             plan = self._content_plan(key + (cv.tobytes(), ca.tobytes(), types.tobytes()), build)
-            self._plans[key] = plan
+            cache[key] = plan
         return plan
 
     def reaction_plan(self, space: PropertySpace) -> tuple[ReactionPlan, list]:
         """Eq. 3 prepared for the clusters with an effect, and their ids."""
         key = ("r", id(space))
-        got = self._plans.get(key)
+        got = self._eplans.get(key)
         if got is None:
             _, _, _, ev, ea, _ = self.arrays()
             sel = self.selection(True)
@@ -172,7 +192,7 @@ class Row:
                 return pl
 
             plan = self._content_plan(key + (ev.tobytes(), ea.tobytes()), build)
-            self._plans[key] = got = (plan, [self.ids[j] for j in sel])
+            self._eplans[key] = got = (plan, [self.ids[j] for j in sel])
         return got
 
 
@@ -192,6 +212,12 @@ class Core:
 
     def row_for(self, obj_type: int) -> Row:
         return self.rows[self.row_name(obj_type)]
+
+    def can_react(self, obj_type: int) -> bool:
+        """Whether some cluster with an effect has condition type ``obj_type``: if none
+        has, REACT to inputs of that type gives m 0 everywhere (Eq. 2 matches types
+        only), so a null reaction with indicator 0."""
+        return int(obj_type) in self.row_for(obj_type).effect_types()
 
     # -- membership --------------------------------------------------------------------
     def memberships(self, batch: StimulusBatch, row: Row, effect_only: bool) -> tuple[np.ndarray, np.ndarray]:
@@ -255,7 +281,7 @@ class Core:
             if not plan.live:  # no cluster can match: m 0, a null reaction
                 return Reaction(rplan.cols, values, valid, indicator, np.zeros((S, J)), list(ids), rplan.index)
             m = np.empty((S, J))
-            bounds = batch.bounds(plan.cols) if hasattr(batch, "bounds") else None
+            bounds = (lambda: batch.bounds(plan.cols)) if hasattr(batch, "bounds") else None
             inputs = batch.sources(plan.cols) if hasattr(batch, "sources") else batch.take(plan.cols)
             react_blocks(plan, rplan, inputs, m, values, valid, indicator, bounds)
         else:  # memberships group by group (as membership() does), Eq. 3 over all rows
@@ -306,9 +332,10 @@ class Core:
         rel = np.where(eligible, rel, np.inf)
         j = int(np.argmin(rel))
         old_id = row.ids[j]
+        effects = not (_no_effect(row.items[j]) and _no_effect(mo))
         row.items[j] = mo
         row.ids[j] = self._new_id()
-        row.changed()
+        row.changed(effects)
         self._decay(row)
         ev = self._event(row, j, row.ids[j], "replaced", mo, iteration, float(m[best]))
         ev["replaced_id"] = old_id
@@ -317,12 +344,13 @@ class Core:
     def _create(self, row: Row, mo: MemoryObject, iteration: int, m: float) -> dict:
         row.items.append(mo)
         row.ids.append(self._new_id())
-        row.changed()
+        row.changed(not _no_effect(mo))  # a new last slot: the other slots are as they were
         self._decay(row)
         return self._event(row, len(row) - 1, row.ids[-1], "created", mo, iteration, m)
 
     def _merge(self, row: Row, j: int, mo: MemoryObject, m: float, iteration: int) -> dict:
         target = row.items[j]
+        effects = not (_no_effect(target) and mo.effect is None)
         half = self.variant == "listing"
         target.condition = _merge_objects(target.condition, mo.condition, m, half)
         if mo.effect is not None:
@@ -330,7 +358,7 @@ class Core:
                                                                                          m, half)
         target.merge_count += 1
         target.last_iter = iteration
-        row.changed()
+        row.changed(effects)
         return self._event(row, j, row.ids[j], "merged", mo, iteration, m)
 
     def _decay(self, row: Row) -> None:
@@ -366,6 +394,11 @@ class Core:
             row.ids = [int(i) for i in rs["ids"]]
             row.items = [_mo_from_state(d) for d in rs["items"]]
             self.rows[name] = row
+
+
+def _no_effect(mo: MemoryObject) -> bool:
+    """Whether REACT leaves ``mo`` out (Row.arrays()' ``has``: an effect with an active property)."""
+    return mo.effect is None or not bool(mo.effect.active.any())
 
 
 def _merge_objects(old: PropertyObject, new: PropertyObject, m: float, half: bool = False) -> PropertyObject:

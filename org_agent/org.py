@@ -193,7 +193,9 @@ class Org:
         requested, predicted = intended, None
         if self.spec.self_reflect:
             requested, predicted = self_reflect(self.core, intended, self.v_prev)
-            rl = internal_longterm(self.core, self.state_object(vessel))
+            # the state object only when an internal long-term rule can react to it
+            rl = internal_longterm(self.core, self.state_object(vessel)) \
+                if self.core.can_react(INTERNAL | LONGTERM) else None
             if rl is not None:
                 dpos, okp = rl.effect(P.DPOS)
                 if okp[0]:

@@ -267,3 +267,148 @@ def test_sensed_batch_is_stimulus_batch():
         groups_b = [(None if r is None else list(r), list(act)) for r, act in b.groups()]
         assert groups_a == groups_b
     assert set(STIMULUS_PROPS) <= set(np.flatnonzero(a.active[0]))
+
+
+@pytest.mark.parametrize("case", ["in_range", "out_of_range", "nan"])
+def test_single_block_bounds_from_the_copy(case):
+    """A batch of one block takes its range bounds from its own copy of the columns:
+    the same reaction as the reference, in range, out of range and with a NaN."""
+    rng = np.random.default_rng(11)
+    space = _space()
+    core = _core(space, rng)
+    stim = _stimuli(space, rng, 1000, out_of_range=case == "out_of_range")
+    if case == "nan":
+        stim.se[5] = np.nan
+    sb = SensedBatch(stim, 1.0)
+    cols = np.arange(PropertySpace.n_cols)
+    lo, hi = sb.bounds(cols)
+    flo, fhi = fuzzy.column_bounds_fast(sb.take(cols))
+    assert lo.tobytes() == flo.tobytes() and hi.tobytes() == fhi.tobytes()
+    ref = _reference_react(core, stim_full := stimulus_batch(stim, 1.0))
+    if case == "nan":  # NaN rows: NaN either way (its sign bit differed before as well)
+        r = core.react(sb)
+        for got, want in zip((r.values, r.valid, r.indicator, r.strengths), (ref[1], ref[2], ref[3], ref[4])):
+            np.testing.assert_array_equal(got, want)
+        return
+    _same(core.react(sb), ref)
+    _same(core.react(stim_full), ref)
+
+
+def _lt_core(space):
+    core = Core(space, max_rt=10, max_lt=4)
+    core.learn(parse_rule("IF prob IS large_pos THEN ddist IS large_neg INTENT dprob IS large_neg", space,
+                          EXTERNAL | LONGTERM), 0)
+    return core
+
+
+def _goal(x, prob=0.9):
+    return MemoryObject(PropertyObject(EXTERNAL | LONGTERM).set(P.POS, [x, 2000.0, -30.0])
+                        .set(P.PROB, prob).set(P.DIST, 4000.0), None, origin="goal")
+
+
+def test_goal_changes_keep_the_rule_plans():
+    """Goals (no effect) created, merged, replaced or refreshed leave the long-term rules'
+    plans (same objects) and REACT stays the reference's."""
+    space = _space()
+    core = _lt_core(space)
+    row = core.rows["lt"]
+    b = _goal(1000.0).condition.as_batch()
+    core.react(b)
+    plans = dict(row._eplans)
+    assert plans
+    core.learn(_goal(1000.0), 1)  # created
+    core.learn(_goal(1000.0, 0.85), 2)  # merged
+    for x in (5000.0, 9000.0, 13000.0):  # the row fills, then a goal replaces a goal
+        core.learn(_goal(x, 0.3), 3)
+    assert core.history[-1]["event"] == "replaced"
+    row.items[1].condition.values[PropertySpace.cols(P.PROB)] = 0.4
+    row.changed(effects=False)
+    assert all(row._eplans[k] is v for k, v in plans.items() if k in row._eplans)
+    assert ("r", id(space)) in row._eplans and row._eplans[("r", id(space))] is plans[("r", id(space))]
+    goals = [j for j, mo in enumerate(row.items) if mo.effect is None]
+    batch = row.items[goals[0]].condition.as_batch()
+    _same(core.react(batch), _reference_react(core, batch))
+
+
+def test_rule_changes_drop_the_rule_plans():
+    """A rule learned, merged into a rule, replacing a goal, edited in place (then
+    changed()), adopted (load_state) or shared: the plans and effect types follow."""
+    space = _space()
+    core = _lt_core(space)
+    row = core.rows["lt"]
+    b = _goal(1000.0).condition.as_batch()
+
+    def check():
+        _same(core.react(b), _reference_react(core, b))
+
+    check()
+    for x in (1000.0, 5000.0, 9000.0):
+        core.learn(_goal(x), 1)
+    check()
+    rule = parse_rule("IF dist IS small_pos THEN ddist IS large_pos", space, EXTERNAL | LONGTERM)
+    ev = core.learn(rule, 2)  # the row is full: the rule replaces a goal
+    assert ev["event"] == "replaced"
+    check()
+    assert core.learn(parse_rule("IF dist IS small_pos THEN ddist IS medium_pos", space, EXTERNAL | LONGTERM),
+                      3)["event"] == "merged"
+    check()
+    j = next(j for j, mo in enumerate(row.items) if mo.effect is not None)
+    row.items[j].effect.values[PropertySpace.cols(P.DDIST)] = 0.25
+    row.changed()
+    check()
+    core.load_state(core.to_state())
+    row = core.rows["lt"]
+    check()
+
+
+def test_can_react_follows_the_rule_base():
+    """can_react (which lets self-reflection and the internal long-term REACT be skipped)
+    follows learning, replacement, adoption and shared rules."""
+    space = _space()
+    core = Core(space, max_rt=3, max_lt=4)
+    assert not core.can_react(IRT) and not core.can_react(INTERNAL | LONGTERM)
+    core.learn(MemoryObject(PropertyObject(IRT).set(P.DPOS, [1.0, 2.0, 0.0]), None), 0)  # no effect
+    assert not core.can_react(IRT)
+    cons = MemoryObject(PropertyObject(IRT).set(P.DPOS, [300.0, -200.0, 0.0]),
+                        PropertyObject(IRT).set(P.DPOS, [250.0, -150.0, 0.0]), origin="constraint")
+    core.learn(cons, 1)
+    assert core.can_react(IRT) and not core.can_react(RT)
+    state = core.to_state()
+    fresh = Core(space, max_rt=3, max_lt=4)
+    assert not fresh.can_react(IRT)
+    fresh.load_state(state)  # adoption
+    assert fresh.can_react(IRT)
+    while len(core.rows["rt"]) < core.rows["rt"].capacity:
+        core.learn(_random_rule(space, np.random.default_rng(len(core.rows["rt"]))), 2)
+    assert core.can_react(RT)
+
+
+def test_self_reflection_skip_is_the_same_decision():
+    """With and without constraint rules, the decision equals the one of an ORG built
+    fresh from the same state (whose caches are empty), and a shared rule is seen."""
+    sc = Scenario.model_validate({
+        "name": "fast-skip", "grid": {"size_m": [16000.0, 16000.0, 195.0]},
+        "sensing": {"t_physical_m": 6000.0, "t_virtual_m": 16000.0},
+        "vessels": [{"id": "v0", "start_m": [8000.0, 800.0, 0.0], "heading_deg": 90.0}]})
+    world = World(sc)
+    org = make_org(sc, world, "v0")
+    stim = world.sense("v0")
+    org.decide(stim)
+    from org_agent.memory import _mo_to_state
+    cons = MemoryObject(PropertyObject(IRT).set(P.DPOS, [0.0, 0.0, 0.0]),
+                        PropertyObject(IRT).set(P.DPOS, [-150.0, 40.0, 0.0]), origin="constraint")
+    shared = _random_rule(org.space, np.random.default_rng(3))
+    for step in ("none", "constraint", "shared"):
+        if step == "constraint":
+            org.core.learn(cons, 1)
+        elif step == "shared":
+            org.learn_shared([_mo_to_state(shared)], "v1", 2)
+        state = org.to_state()
+        d = org.decide(stim)
+        fresh = make_org(sc, world, "v0")
+        fresh.load_state(state)
+        e = fresh.decide(stim)
+        assert d.move == e.move and d.requested == e.requested and d.predicted_change == e.predicted_change
+        assert d.rule_ids == e.rule_ids and d.winner_strengths.tobytes() == e.winner_strengths.tobytes()
+        if step != "none":
+            assert org.core.can_react(IRT)
