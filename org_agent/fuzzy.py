@@ -294,14 +294,6 @@ class MembershipPlan:
         return out
 
 
-def column_bounds_fast(U):
-    """:func:`column_bounds` by min / max (faster), fmin / fmax only where a NaN is met."""
-    lo, hi = np.minimum.reduce(U, axis=0), np.maximum.reduce(U, axis=0)
-    if np.isnan(lo).any() or np.isnan(hi).any():
-        return column_bounds(U)
-    return lo, hi
-
-
 def column_bounds(U):
     """Per-column minimum and maximum of ``U`` (S, C'), NaN ignored."""
     return np.fmin.reduce(U, axis=0), np.fmax.reduce(U, axis=0)
@@ -345,10 +337,7 @@ def react_blocks(mplan: MembershipPlan, rplan: ReactionPlan, U, m, values, valid
     arrays (``values`` zero on entry). Same bits as :func:`membership` then
     :func:`reaction`. ``U``: the inputs (S, C'), or a list of C' source columns (S,)
     each, copied block by block into a scratch matrix (as floats, so with the values
-    ``U`` would hold). ``bounds``: the inputs' per-column minima and maxima, if known,
-    or a function giving them (called only when there is more than one block: the
-    inputs of a single block copied from columns give their bounds themselves, the same
-    minima and maxima as floats, so the same range decision)."""
+    ``U`` would hold). ``bounds``: the inputs' per-column minima and maxima, if known."""
     S, J = m.shape
     E, D = rplan.E, rplan.D
     columns = isinstance(U, list)
@@ -358,24 +347,13 @@ def react_blocks(mplan: MembershipPlan, rplan: ReactionPlan, U, m, values, valid
     ws = mplan.workspace(B, C)
     # range test: rows are checked in each block, unless the per-column bounds show
     # that no input lies outside a range
-    Ub = ws["U"]
-    bl = blocks(S, bs)
-    copied = False
-    if columns and len(bl) == 1 and callable(bounds):
-        for k, src in enumerate(U):
-            Ub[:S, k] = src
-        copied = True
-        bounds = column_bounds_fast(Ub[:S])
-    elif callable(bounds):
-        bounds = bounds()
     check = True if bounds is None else mplan.out_of_range(*bounds)
     num = np.empty((B, E.shape[1]))
     den = np.empty((B, E.shape[1]))
-    for s, e in bl:
+    Ub = ws["U"]
+    for s, e in blocks(S, bs):
         n = e - s
-        if copied:
-            block = Ub[:n]
-        elif columns:
+        if columns:
             for k, src in enumerate(U):
                 Ub[:n, k] = src[s:e]
             block = Ub[:n]

@@ -35,6 +35,10 @@ GOAL_TYPE = EXTERNAL | LONGTERM
 
 def goal_from_stimulus(batch: StimulusBatch, i: int, cell: int) -> MemoryObject:
     cond = PropertyObject(GOAL_TYPE)
+    if hasattr(batch, "goal_values"):  # a SensedBatch: the three values without the whole row
+        pos, prob, dist = batch.goal_values(i)
+        cond.set(P.POS, pos).set(P.PROB, prob).set(P.DIST, dist)
+        return MemoryObject(cond, None, origin="goal", cell=int(cell))
     values = batch.row(i).values
     for p in (P.POS, P.PROB, P.DIST):
         cond.set(p, values[PropertySpace.cols(p)])
@@ -88,8 +92,12 @@ def longterm_reaction(core: Core, space: PropertySpace, org_xy, internal_map: np
         if mo.cell >= 0 and np.isfinite(internal_map[mo.cell]):
             mo.condition.values[space.cols(P.PROB)] = internal_map[mo.cell]
     row.changed(effects=False)  # goals have no effect: the long-term rules' plans stay
-    batch = StimulusBatch(GOAL_TYPE, np.stack([row.items[j].condition.active for j in goals]),
-                          np.stack([row.items[j].condition.values for j in goals]))
+    if len(goals) == 1:  # np.stack of one row, without its Python
+        c = row.items[goals[0]].condition
+        batch = StimulusBatch(GOAL_TYPE, c.active[None, :].copy(), c.values[None, :].copy())
+    else:
+        batch = StimulusBatch(GOAL_TYPE, np.stack([row.items[j].condition.active for j in goals]),
+                              np.stack([row.items[j].condition.values for j in goals]))
     r = core.react(batch)
     ddist, ok = r.effect(P.DDIST)
     keep = ok & (r.indicator >= min_m) & (r.indicator > 0)

@@ -281,7 +281,7 @@ class Core:
             if not plan.live:  # no cluster can match: m 0, a null reaction
                 return Reaction(rplan.cols, values, valid, indicator, np.zeros((S, J)), list(ids), rplan.index)
             m = np.empty((S, J))
-            bounds = (lambda: batch.bounds(plan.cols)) if hasattr(batch, "bounds") else None
+            bounds = batch.bounds(plan.cols) if hasattr(batch, "bounds") else None
             inputs = batch.sources(plan.cols) if hasattr(batch, "sources") else batch.take(plan.cols)
             react_blocks(plan, rplan, inputs, m, values, valid, indicator, bounds)
         else:  # memberships group by group (as membership() does), Eq. 3 over all rows

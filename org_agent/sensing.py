@@ -147,6 +147,12 @@ class SensedBatch:
     def active(self) -> np.ndarray:
         return self.batch().active
 
+    def goal_values(self, i: int) -> tuple:
+        """(POS (3,), PROB, DIST) of stimulus ``i`` as row(i) holds them."""
+        stim = self._stim
+        return (np.asarray(stim.pos[i], dtype=float), float(np.minimum(stim.prob[i] * self._scale, 1.0)),
+                float(stim.dist[i]))
+
     def row(self, i: int) -> PropertyObject:
         """Stimulus ``i`` as stimulus_batch(...).row(i) gives it (element by element, the
         same operations on the same values)."""
@@ -166,7 +172,7 @@ def _bounds(src: np.ndarray) -> tuple:
     they give NaN only when a NaN is present, then fmin/fmax skip it)."""
     if not src.size:
         return np.nan, np.nan
-    lo, hi = src.min(), src.max()
+    lo, hi = np.minimum.reduce(src), np.maximum.reduce(src)  # src.min() / max() without their wrappers
     if lo != lo or hi != hi:
         lo, hi = np.fmin.reduce(src), np.fmax.reduce(src)
     return lo, hi

@@ -270,9 +270,9 @@ def test_sensed_batch_is_stimulus_batch():
 
 
 @pytest.mark.parametrize("case", ["in_range", "out_of_range", "nan"])
-def test_single_block_bounds_from_the_copy(case):
-    """A batch of one block takes its range bounds from its own copy of the columns:
-    the same reaction as the reference, in range, out of range and with a NaN."""
+def test_single_block_react(case):
+    """A batch of one block (the decision's usual size): the same reaction as the
+    reference, in range, out of range and with a NaN."""
     rng = np.random.default_rng(11)
     space = _space()
     core = _core(space, rng)
@@ -280,10 +280,6 @@ def test_single_block_bounds_from_the_copy(case):
     if case == "nan":
         stim.se[5] = np.nan
     sb = SensedBatch(stim, 1.0)
-    cols = np.arange(PropertySpace.n_cols)
-    lo, hi = sb.bounds(cols)
-    flo, fhi = fuzzy.column_bounds_fast(sb.take(cols))
-    assert lo.tobytes() == flo.tobytes() and hi.tobytes() == fhi.tobytes()
     ref = _reference_react(core, stim_full := stimulus_batch(stim, 1.0))
     if case == "nan":  # NaN rows: NaN either way (its sign bit differed before as well)
         r = core.react(sb)
