@@ -26,8 +26,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from org_agent.fuzzy import (SMALL, MembershipPlan, ReactionPlan, membership, react_blocks, react_small, reaction,
-                             reaction_blocks)
+from org_agent.fuzzy import (SMALL, MembershipPlan, ReactionPlan, block_size, membership, react_blocks, react_small,
+                             reaction, reaction_blocks)
 from org_agent.properties import N_PROPS, REACTIVE, P, PropertySpace
 from org_agent.symbols import MemoryObject, PropertyObject, StimulusBatch
 
@@ -281,8 +281,13 @@ class Core:
             if not plan.live:  # no cluster can match: m 0, a null reaction
                 return Reaction(rplan.cols, values, valid, indicator, np.zeros((S, J)), list(ids), rplan.index)
             m = np.empty((S, J))
-            bounds = batch.bounds(plan.cols) if hasattr(batch, "bounds") else None
-            inputs = batch.sources(plan.cols) if hasattr(batch, "sources") else batch.take(plan.cols)
+            if hasattr(batch, "matrix") and S <= block_size(J, max(len(plan.cols), K)):
+                # one block: the input matrix and its bounds from one copy of the columns
+                inputs, lo, hi = batch.matrix(plan.cols)
+                bounds = (lo, hi)
+            else:
+                bounds = batch.bounds(plan.cols) if hasattr(batch, "bounds") else None
+                inputs = batch.sources(plan.cols) if hasattr(batch, "sources") else batch.take(plan.cols)
             react_blocks(plan, rplan, inputs, m, values, valid, indicator, bounds)
         else:  # memberships group by group (as membership() does), Eq. 3 over all rows
             m = np.zeros((S, J))

@@ -100,6 +100,21 @@ class SensedBatch:
             out[:, k] = src if rows is None else src[rows]
         return out
 
+    def matrix(self, cols: np.ndarray):
+        """(take(cols), its per-column minima, maxima (NaN ignored)): the columns copied
+        once into a (C', S) matrix, whose rows reduce in one call each, then transposed
+        into the C-contiguous (S, C') input. The bounds are those of the float values,
+        which compare with the ranges as bounds() (stored as floats) do."""
+        X = np.empty((len(cols), self.n))
+        for k, c in enumerate(cols):
+            X[k] = self.source(int(c))
+        lo, hi = np.minimum.reduce(X, axis=1), np.maximum.reduce(X, axis=1)
+        if np.isnan(lo).any() or np.isnan(hi).any():
+            lo, hi = np.fmin.reduce(X, axis=1), np.fmax.reduce(X, axis=1)
+        U = np.empty((self.n, len(cols)))
+        np.copyto(U, X.T)
+        return U, lo, hi
+
     def bounds(self, cols: np.ndarray, rows: np.ndarray | None = None):
         """Per-column minima and maxima (NaN ignored) of take(cols, rows)."""
         lo, hi = np.empty(len(cols)), np.empty(len(cols))
