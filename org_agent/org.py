@@ -204,7 +204,7 @@ class Org:
                 if okn[0]:
                     self.num_objects = attention_change(space, self.num_objects, float(dnum[0, 0]))
         self.pending = (intended.copy(), self.v_prev.copy())
-        centroid = tuple(float(c) for c in mean(stim.pos[win], axis=0)) if win.size else None
+        centroid = tuple(mean(stim.pos[win], axis=0).tolist()) if win.size else None  # Python floats
         move = Move(velocity=(float(requested[0]), float(requested[1])), sonar_depth_m=vessel.sonar_depth_m,
                     attention=self.num_objects)
         return Decision(move, self.iteration, stim.n, n_reacting, stim.idx[win], indicator[win],

@@ -229,14 +229,18 @@ def peer_batch(space: PropertySpace, org_xy, others, images: bool = True) -> Sti
     """Other searchers within T_virtual as one batch of ``vessel`` stimuli (POS, DIST):
     the other vessels ``others`` (K, 3) and, with ``images``, the ORG's boundary images."""
     pos = np.asarray(others, dtype=float).reshape(-1, 3)
-    if images:
-        pos = np.vstack([pos, boundary_images(space, org_xy)])
+    if images:  # (the images alone when no other vessel is near: the rows vstack gives)
+        im = boundary_images(space, org_xy)
+        pos = np.vstack([pos, im]) if len(pos) else im
     dist = np.hypot(pos[:, 0] - org_xy[0], pos[:, 1] - org_xy[1])
-    pos, dist = pos[dist <= space.t_virtual], dist[dist <= space.t_virtual]
+    near = dist <= space.t_virtual
+    if not near.all():
+        pos, dist = pos[near], dist[near]
     cols = PropertySpace.cols
     vals = np.zeros((len(pos), PropertySpace.n_cols))
     vals[:, cols(P.POS)] = pos
     vals[:, cols(P.DIST)] = dist[:, None]
     active = np.zeros((len(pos), N_PROPS), dtype=bool)
-    active[:, [P.POS, P.DIST]] = True
+    active[:, P.POS] = True
+    active[:, P.DIST] = True
     return StimulusBatch(PEER_TYPE, active, vals)
