@@ -18,7 +18,10 @@ def dist_effect_to_velocity(space: PropertySpace, org_xy, stim_pos, ddist) -> np
     """(W, 2) velocities for W stimuli with DIST' effects ``ddist`` (normalised)."""
     d = np.asarray(stim_pos, dtype=float)[:, :2] - np.asarray(org_xy, dtype=float)[None, :2]
     n = np.hypot(d[:, 0], d[:, 1])
-    u = np.divide(d, n[:, None], out=np.zeros_like(d), where=n[:, None] > 0)
+    if (n > 0).all():  # the usual case: every quotient is taken, as the masked divide takes it
+        u = d / n[:, None]
+    else:
+        u = np.divide(d, n[:, None], out=np.zeros(d.shape), where=n[:, None] > 0)
     return u * (-np.asarray(ddist, dtype=float).reshape(-1) * space.range_hi(P.DDIST))[:, None]
 
 

@@ -316,8 +316,8 @@ def react_small(mplan: MembershipPlan, rplan: ReactionPlan, U):
     m = mplan.m_small(U)
     num, den = m @ rplan.E, m @ rplan.D
     valid = den > 0
-    values = np.divide(num, den, out=np.zeros_like(num), where=valid)
-    return m, values, valid, m.max(axis=1)
+    values = np.divide(num, den, out=np.zeros(num.shape), where=valid)  # zeros_like without its wrapper
+    return m, values, valid, np.maximum.reduce(m, axis=1)  # m.max(axis=1) without its wrapper
 
 
 def _indicator(mb, ind):
