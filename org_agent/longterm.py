@@ -35,6 +35,10 @@ GOAL_TYPE = EXTERNAL | LONGTERM
 
 def goal_from_stimulus(batch: StimulusBatch, i: int, cell: int) -> MemoryObject:
     cond = PropertyObject(GOAL_TYPE)
+    if hasattr(batch, "goal_values"):  # a SensedBatch: the three values without the whole row
+        pos, prob, dist = batch.goal_values(i)
+        cond.set(P.POS, pos).set(P.PROB, prob).set(P.DIST, dist)
+        return MemoryObject(cond, None, origin="goal", cell=int(cell))
     values = batch.row(i).values
     for p in (P.POS, P.PROB, P.DIST):
         cond.set(p, values[PropertySpace.cols(p)])
@@ -64,7 +68,7 @@ def reach_waypoints(core: Core, org_xy, radius_m: float) -> list[int]:
         if np.hypot(pos[0] - org_xy[0], pos[1] - org_xy[1]) > radius_m:
             break
         row.items[j].condition.set(P.PROB, 0.0)
-        row.changed()
+        row.changed(effects=False)  # a static goal has no effect
         out.append(row.ids[j])
         j = current_waypoint(core)
     return out
@@ -87,9 +91,13 @@ def longterm_reaction(core: Core, space: PropertySpace, org_xy, internal_map: np
         mo.condition.values[space.cols(P.DIST)] = float(np.hypot(pos[0] - org_xy[0], pos[1] - org_xy[1]))
         if mo.cell >= 0 and np.isfinite(internal_map[mo.cell]):
             mo.condition.values[space.cols(P.PROB)] = internal_map[mo.cell]
-    row.changed()
-    batch = StimulusBatch(GOAL_TYPE, np.stack([row.items[j].condition.active for j in goals]),
-                          np.stack([row.items[j].condition.values for j in goals]))
+    row.changed(effects=False)  # goals have no effect: the long-term rules' plans stay
+    if len(goals) == 1:  # np.stack of one row, without its Python
+        c = row.items[goals[0]].condition
+        batch = StimulusBatch(GOAL_TYPE, c.active[None, :].copy(), c.values[None, :].copy())
+    else:
+        batch = StimulusBatch(GOAL_TYPE, np.stack([row.items[j].condition.active for j in goals]),
+                              np.stack([row.items[j].condition.values for j in goals]))
     r = core.react(batch)
     ddist, ok = r.effect(P.DDIST)
     keep = ok & (r.indicator >= min_m) & (r.indicator > 0)

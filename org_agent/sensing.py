@@ -100,6 +100,21 @@ class SensedBatch:
             out[:, k] = src if rows is None else src[rows]
         return out
 
+    def matrix(self, cols: np.ndarray):
+        """(take(cols), its per-column minima, maxima (NaN ignored)): the columns copied
+        once into a (C', S) matrix, whose rows reduce in one call each, then transposed
+        into the C-contiguous (S, C') input. The bounds are those of the float values,
+        which compare with the ranges as bounds() (stored as floats) do."""
+        X = np.empty((len(cols), self.n))
+        for k, c in enumerate(cols):
+            X[k] = self.source(int(c))
+        lo, hi = np.minimum.reduce(X, axis=1), np.maximum.reduce(X, axis=1)
+        if np.isnan(lo).any() or np.isnan(hi).any():
+            lo, hi = np.fmin.reduce(X, axis=1), np.fmax.reduce(X, axis=1)
+        U = np.empty((self.n, len(cols)))
+        np.copyto(U, X.T)
+        return U, lo, hi
+
     def bounds(self, cols: np.ndarray, rows: np.ndarray | None = None):
         """Per-column minima and maxima (NaN ignored) of take(cols, rows)."""
         lo, hi = np.empty(len(cols)), np.empty(len(cols))
@@ -147,6 +162,12 @@ class SensedBatch:
     def active(self) -> np.ndarray:
         return self.batch().active
 
+    def goal_values(self, i: int) -> tuple:
+        """(POS (3,), PROB, DIST) of stimulus ``i`` as row(i) holds them."""
+        stim = self._stim
+        return (np.asarray(stim.pos[i], dtype=float), float(np.minimum(stim.prob[i] * self._scale, 1.0)),
+                float(stim.dist[i]))
+
     def row(self, i: int) -> PropertyObject:
         """Stimulus ``i`` as stimulus_batch(...).row(i) gives it (element by element, the
         same operations on the same values)."""
@@ -166,7 +187,7 @@ def _bounds(src: np.ndarray) -> tuple:
     they give NaN only when a NaN is present, then fmin/fmax skip it)."""
     if not src.size:
         return np.nan, np.nan
-    lo, hi = src.min(), src.max()
+    lo, hi = np.minimum.reduce(src), np.maximum.reduce(src)  # src.min() / max() without their wrappers
     if lo != lo or hi != hi:
         lo, hi = np.fmin.reduce(src), np.fmax.reduce(src)
     return lo, hi
@@ -208,14 +229,18 @@ def peer_batch(space: PropertySpace, org_xy, others, images: bool = True) -> Sti
     """Other searchers within T_virtual as one batch of ``vessel`` stimuli (POS, DIST):
     the other vessels ``others`` (K, 3) and, with ``images``, the ORG's boundary images."""
     pos = np.asarray(others, dtype=float).reshape(-1, 3)
-    if images:
-        pos = np.vstack([pos, boundary_images(space, org_xy)])
+    if images:  # (the images alone when no other vessel is near: the rows vstack gives)
+        im = boundary_images(space, org_xy)
+        pos = np.vstack([pos, im]) if len(pos) else im
     dist = np.hypot(pos[:, 0] - org_xy[0], pos[:, 1] - org_xy[1])
-    pos, dist = pos[dist <= space.t_virtual], dist[dist <= space.t_virtual]
+    near = dist <= space.t_virtual
+    if not near.all():
+        pos, dist = pos[near], dist[near]
     cols = PropertySpace.cols
     vals = np.zeros((len(pos), PropertySpace.n_cols))
     vals[:, cols(P.POS)] = pos
     vals[:, cols(P.DIST)] = dist[:, None]
     active = np.zeros((len(pos), N_PROPS), dtype=bool)
-    active[:, [P.POS, P.DIST]] = True
+    active[:, P.POS] = True
+    active[:, P.DIST] = True
     return StimulusBatch(PEER_TYPE, active, vals)
