@@ -151,6 +151,8 @@ class World:
         self.vessel_ids = [v.id for v in scenario.vessels]
         #: shared modes: a vessel senses the map as the others' next pings will leave it
         self.claims = scenario.sensing.claims
+        #: vessel id -> (its state, its predicted next state, that ping's cells and Pd)
+        self._pred: dict[str, tuple] = {}
         self.reset(scenario.run.seed)
 
     # -- Gym-like contract -------------------------------------------------------------
@@ -210,17 +212,40 @@ class World:
         out = np.array(prob, dtype=float)
         if idx.size == 0:
             return out
+        me = self.vessels[vid].position
+        # a ping reaches cells whose column centre is within T_physical of the pinging
+        # vessel, ``idx`` those within T_virtual of this one: a vessel predicted farther
+        # than the sum (plus a cell's diagonal, for rounding) shares no cell with ``idx``
+        # and is skipped (its update would touch nothing); the bisection decides the rest
+        reach = self.t_physical + self.t_virtual + math.hypot(self.grid.cell_x, self.grid.cell_y)
         for oid in sorted(self.active):
             if oid == vid:
                 continue
-            st = self.vessels[oid]
-            nxt = filter_move(st, coast(st), self.step_m, self.inertia, self.grid.size, self.table.sonar_depths)
-            cells, pd = self.ping_pd(nxt)
+            nxt, cells, pd = self._predicted_ping(oid)
+            if math.hypot(nxt.position[0] - me[0], nxt.position[1] - me[1]) > reach:
+                continue
             at = np.minimum(np.searchsorted(idx, cells), idx.size - 1)
             known = idx[at] == cells
             k = at[known]
-            out[k] = bayes_no_detection(out[k], pd[known], self.pfa)
+            if k.size:
+                out[k] = bayes_no_detection(out[k], pd[known], self.pfa)
         return out
+
+    def _predicted_ping(self, oid: str) -> tuple[VesselState, np.ndarray, np.ndarray]:
+        """(the state vessel ``oid`` keeps its course to, the cells its ping from there
+        reaches, their Pd): the same for every vessel that senses it in an iteration, so
+        computed once per state of ``oid`` and kept. The key is the state object itself
+        (a frozen VesselState, held here so that its identity cannot be reused): a step or
+        a restore that gives ``oid`` another state computes anew. The arrays are private:
+        callers index them (copies) and never write into them."""
+        st = self.vessels[oid]
+        hit = self._pred.get(oid)
+        if hit is not None and hit[0] is st:
+            return hit[1], hit[2], hit[3]
+        nxt = filter_move(st, coast(st), self.step_m, self.inertia, self.grid.size, self.table.sonar_depths)
+        cells, pd = self.ping_pd(nxt)
+        self._pred[oid] = (st, nxt, cells, pd)
+        return nxt, cells, pd
 
     def step(self, moves: dict[str, Move]) -> dict[str, VesselState]:
         """Apply the moves (filtered), then the pings; advance the clock by one."""
