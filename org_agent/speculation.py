@@ -182,7 +182,7 @@ def run_alternate(job: SpecJob, scenario, table, own: bool = False) -> SpecResul
     from world.world import World
 
     t0 = time.perf_counter()
-    world = World(scenario, table, sharing=job.sharing)
+    world = World(scenario, table, sharing=job.sharing, reset=False)  # the snapshot sets its state
     world.restore(job.snapshot, copy=not own)
     world.active = [job.vessel_id]
     org = org_from_state(scenario, world, job.org_state)

@@ -93,3 +93,39 @@ def test_a_far_vessel_is_skipped_only_when_its_ping_reaches_nothing_sensed():
         stim = w.sense(vid)
         expect = _claimed_straight(w, vid, stim.idx, w.p_global[stim.idx].copy())
         assert stim.prob.tobytes() == expect.tobytes()
+
+
+def test_pd_table_built_once_equals_a_fresh_one():
+    import math
+
+    from world.detection import PdModel
+
+    a, b = PdModel(0.0, 6.0, 0.99), PdModel(0.0, 6.0, 0.99)
+    assert a._pd is b._pd and not a._pd.flags.writeable
+    lim = 60.0
+    se = np.arange(-lim, lim + 0.01, 0.01)
+    pd = np.minimum(0.99, 0.5 * (1.0 + np.array([math.erf(v) for v in se / (6.0 * math.sqrt(2.0))])))
+    assert a._se.tobytes() == se.tobytes() and a._pd.tobytes() == pd.tobytes()
+    c = PdModel(1.0, 5.0, 0.9)
+    assert c._pd is not a._pd and c.cap == 0.9 and c._pd.max() == 0.9
+
+
+def test_a_world_built_without_reset_then_restored_is_the_reset_one_restored():
+    sc = scaled_scenario("paper-fig15", 8)
+    w = World(sc, sharing="map")
+    for _ in range(3):
+        w.step({})
+    snap = w.snapshot()
+    a, b = World(sc, w.table, sharing="map"), World(sc, w.table, sharing="map", reset=False)
+    assert b.seed == a.seed
+    for x in (a, b):
+        x.restore(snap)
+    for name in ("p_global", "last_ping_global", "sensed", "miss", "pings"):
+        assert getattr(a, name).tobytes() == getattr(b, name).tobytes(), name
+    assert a.p_view.keys() == b.p_view.keys() and a.vessels == b.vessels and a.active == b.active
+    for x in (a, b):
+        x.step({})
+    for vid in sc.vessels:
+        sa, sb = a.sense(vid.id), b.sense(vid.id)
+        assert sa.prob.tobytes() == sb.prob.tobytes() and sa.se.tobytes() == sb.se.tobytes()
+    assert a.p_global.tobytes() == b.p_global.tobytes()

@@ -27,6 +27,10 @@ def directional_gain(rel_deg, table_db) -> np.ndarray:
     return np.interp(fold_relative_angle(rel_deg), _GAIN_ANGLES, np.asarray(table_db, dtype=float))
 
 
+#: (mean, sigma, cap) -> the tabulated (SE, Pd), read-only
+_TABLES: dict[tuple[float, float, float], tuple[np.ndarray, np.ndarray]] = {}
+
+
 class PdModel:
     """Pd(SE) = P(TS + SE > 0) = Phi((SE + mean) / sigma), capped at ``cap``.
 
@@ -38,10 +42,15 @@ class PdModel:
         self.mean = float(ts_mean_db)
         self.sigma = float(ts_sigma_db)
         self.cap = float(cap)
-        lim = 10.0 * self.sigma
-        self._se = np.arange(-lim - abs(self.mean), lim + abs(self.mean) + 0.01, 0.01)
-        z = (self._se + self.mean) / (self.sigma * math.sqrt(2.0))
-        self._pd = np.minimum(self.cap, 0.5 * (1.0 + np.array([math.erf(v) for v in z])))
+        key = (self.mean, self.sigma, self.cap)
+        if key not in _TABLES:  # the same three numbers give the same table: built once per process
+            lim = 10.0 * self.sigma
+            se = np.arange(-lim - abs(self.mean), lim + abs(self.mean) + 0.01, 0.01)
+            z = (se + self.mean) / (self.sigma * math.sqrt(2.0))
+            pd = np.minimum(self.cap, 0.5 * (1.0 + np.array([math.erf(v) for v in z])))
+            se.flags.writeable = pd.flags.writeable = False  # shared by every model of these numbers
+            _TABLES[key] = (se, pd)
+        self._se, self._pd = _TABLES[key]
 
     def __call__(self, se) -> np.ndarray:
         return np.interp(np.asarray(se, dtype=float), self._se, self._pd)

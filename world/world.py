@@ -125,7 +125,11 @@ def default_starts(scenario: Scenario) -> list[tuple[tuple[float, float, float],
 
 
 class World:
-    def __init__(self, scenario: Scenario, table: SETable | None = None, sharing: str = "map"):
+    def __init__(self, scenario: Scenario, table: SETable | None = None, sharing: str = "map",
+                 reset: bool = True):
+        """``reset=False``: for a world that :meth:`restore` sets at once (a speculation's
+        alternate), the per-vessel maps of :meth:`reset` (two grid-wide arrays per vessel)
+        are not built only to be replaced; until a restore or reset the world has no state."""
         if sharing not in SHARING_MODES:
             raise ValueError(f"sharing must be one of {SHARING_MODES}, got {sharing!r}")
         self.scenario = scenario
@@ -153,7 +157,10 @@ class World:
         self.claims = scenario.sensing.claims
         #: vessel id -> (its state, its predicted next state, that ping's cells and Pd)
         self._pred: dict[str, tuple] = {}
-        self.reset(scenario.run.seed)
+        if reset:
+            self.reset(scenario.run.seed)
+        else:
+            self.seed = scenario.run.seed
 
     # -- Gym-like contract -------------------------------------------------------------
     def reset(self, seed: int | None = None) -> dict[str, VesselState]:
