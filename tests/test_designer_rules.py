@@ -117,3 +117,55 @@ def test_a_waypoint_far_beyond_the_reach_still_attracts():
     assert d.lt_goals == 1
     v = np.asarray(d.intended)
     assert v[0] == pytest.approx(0.0, abs=1e-6) and v[1] > 0
+
+
+def test_a_remembered_goal_is_refreshed_from_the_vessel_and_the_map():
+    """Each iteration a goal's DIST is its distance from the vessel (x and y apart here,
+    so swapping them shows) and its PROB the internal map's value at its cell; by hand:
+    goal at (10, 8) km from the vessel at (3, 8) km: d = 7 km, m_dist = exp(-20 (1/10)^2);
+    the map says P_ND 0.6 at its cell: m_prob = exp(-5 (0.6 - 1)^2)."""
+    from org_agent.longterm import longterm_reaction, static_goal
+
+    sc = _scenario()
+    w = World(sc)
+    space = space_for(sc, w.table)
+    core = Core(space, 10, 5)
+    core.learn(parse_rule(LONGTERM_RULE, space, EXTERNAL | LONGTERM, origin="rule"), 0)
+    g = static_goal((10000.0, 8000.0, -30.0))
+    g.origin, g.cell = "goal", 7
+    core.learn(g, 0)
+    internal_map = np.full(16, np.nan)
+    internal_map[7] = 0.6
+    v, n, trace = longterm_reaction(core, space, (3000.0, 8000.0), internal_map, 0.1)
+    goal = core.rows["lt"].items[[mo.effect is None for mo in core.rows["lt"].items].index(True)]
+    assert goal.condition.get(P.DIST) == pytest.approx(7000.0)
+    assert goal.condition.get(P.PROB) == pytest.approx(0.6)
+    m = math.exp(-20.0 * (1000.0 / 10000.0) ** 2) * math.exp(-5.0 * 0.4 ** 2)
+    assert n == 1 and [x for _, x in trace] == pytest.approx([m])
+    assert v[0] > 0 and v[1] == pytest.approx(0.0, abs=1e-9)  # east, toward it
+    # an unknown cell (NaN in the map) keeps the PROB the goal was learned with
+    internal_map[7] = np.nan
+    longterm_reaction(core, space, (3000.0, 8000.0), internal_map, 0.1)
+    assert goal.condition.get(P.PROB) == pytest.approx(0.6)
+
+
+@pytest.mark.parametrize("fast", [True, False])
+def test_a_goal_learned_from_a_stimulus_carries_its_position_prob_and_distance(fast):
+    """The dynamic goal (VI.C.1) is the stimulus as sensed: its POS, its PROB (P_ND times
+    the ORG's scale, capped at 1) and its DIST, remembered for its cell; both batch kinds."""
+    from org_agent.longterm import GOAL_TYPE, goal_from_stimulus
+    from org_agent.sensing import SensedBatch, stimulus_batch
+
+    sc = _scenario()
+    w = World(sc)
+    w.p_global[:] = np.linspace(0.1, 0.6, w.p_global.size)
+    stim = w.sense("v0")
+    batch = SensedBatch(stim, 1.5) if fast else stimulus_batch(stim, 1.5)
+    for i in (0, stim.n // 2, stim.n - 1):
+        mo = goal_from_stimulus(batch, i, int(stim.idx[i]))
+        assert mo.condition.type == GOAL_TYPE and mo.effect is None
+        assert mo.origin == "goal" and mo.cell == int(stim.idx[i])
+        assert mo.condition.get(P.POS) == pytest.approx(stim.pos[i])
+        assert mo.condition.get(P.PROB) == pytest.approx(min(stim.prob[i] * 1.5, 1.0))
+        assert mo.condition.get(P.DIST) == pytest.approx(stim.dist[i])
+        assert sorted(int(p) for p in mo.condition.props()) == sorted([int(P.POS), int(P.PROB), int(P.DIST)])
