@@ -126,3 +126,24 @@ def test_libraries_talk_no_zenoh():
 def test_services_top_holds_the_processes():
     top = {p.stem for p in (ROOT / "services").glob("*.py")}
     assert top <= SERVICES_TOP, sorted(top - SERVICES_TOP)
+
+
+def test_every_folder_of_code_is_a_package_setuptools_finds():
+    """A non-editable install (the Dockerfile's `pip install /app`) ships only what
+    setuptools' find_packages finds: a folder of modules without an __init__.py (or one
+    that git ignores, as `runs/` once hid services/runs/__init__.py) would be left out."""
+    import subprocess
+
+    from setuptools import find_packages
+
+    root = Path(__file__).resolve().parents[1]
+    found = set(find_packages(str(root), include=["schemas*", "world*", "org_agent*", "planners*", "services*"]))
+    folders = {".".join(p.parent.relative_to(root).parts) for top in ("schemas", "world", "org_agent", "planners",
+                                                                        "services")
+               for p in (root / top).rglob("*.py") if "__pycache__" not in p.parts}
+    assert folders - found == set()
+    if (root / ".git").exists():
+        inits = [str((root / pkg.replace(".", "/") / "__init__.py").relative_to(root)) for pkg in sorted(found)]
+        tracked = subprocess.run(["git", "-C", str(root), "ls-files", "--", *inits], capture_output=True, text=True)
+        if tracked.returncode == 0:
+            assert sorted(tracked.stdout.split()) == sorted(inits)
