@@ -149,21 +149,6 @@ class Hosts:
         self.made = []
 
 
-def wait_line(q: queue.Queue, pred, timeout: float):
-    """The first item of ``q`` satisfying ``pred`` (others are dropped); TimeoutError."""
-    end = time.monotonic() + timeout
-    while True:
-        left = end - time.monotonic()
-        if left <= 0:
-            raise TimeoutError("nothing matching arrived")
-        try:
-            item = q.get(timeout=left)
-        except queue.Empty:
-            continue
-        if pred(item):
-            return item
-
-
 # -- the probe, run inside a namespace ----------------------------------------------------
 def _probe(argv: list[str]) -> int:
     import argparse

@@ -225,13 +225,18 @@ def test_longterm_goal_refresh_is_seen():
         _same(core.react(b), _reference_react(core, b))
 
 
+def _one_vessel(name: str) -> Scenario:
+    """paper-fig15's geometry, one vessel at its start: the decisions' test bed."""
+    return Scenario.model_validate({
+        "name": name, "grid": {"size_m": [16000.0, 16000.0, 195.0]},
+        "sensing": {"t_physical_m": 6000.0, "t_virtual_m": 16000.0},
+        "vessels": [{"id": "v0", "start_m": [8000.0, 800.0, 0.0], "heading_deg": 90.0}]})
+
+
 def test_decision_after_learning_equals_fresh_org():
     """An ORG that decided, learned a rule and decides again gives the decision an ORG
     built fresh from its state gives (nothing cached survives the change)."""
-    sc = Scenario.model_validate({
-        "name": "fast-cache", "grid": {"size_m": [16000.0, 16000.0, 195.0]},
-        "sensing": {"t_physical_m": 6000.0, "t_virtual_m": 16000.0},
-        "vessels": [{"id": "v0", "start_m": [8000.0, 800.0, 0.0], "heading_deg": 90.0}]})
+    sc = _one_vessel("fast-cache")
     world = World(sc)
     org = make_org(sc, world, "v0")
     rng = np.random.default_rng(5)
@@ -382,10 +387,7 @@ def test_can_react_follows_the_rule_base():
 def test_self_reflection_skip_is_the_same_decision():
     """With and without constraint rules, the decision equals the one of an ORG built
     fresh from the same state (whose caches are empty), and a shared rule is seen."""
-    sc = Scenario.model_validate({
-        "name": "fast-skip", "grid": {"size_m": [16000.0, 16000.0, 195.0]},
-        "sensing": {"t_physical_m": 6000.0, "t_virtual_m": 16000.0},
-        "vessels": [{"id": "v0", "start_m": [8000.0, 800.0, 0.0], "heading_deg": 90.0}]})
+    sc = _one_vessel("fast-skip")
     world = World(sc)
     org = make_org(sc, world, "v0")
     stim = world.sense("v0")

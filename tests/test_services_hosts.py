@@ -27,9 +27,9 @@ import time
 
 import pytest
 
-from hosts_harness import Hosts, netns_unavailable, wait_line
+from hosts_harness import Hosts, netns_unavailable
 from schemas import keys
-from zenoh_harness import comparable, local_summary, scenario_file
+from zenoh_harness import comparable, local_summary, scenario_file, wait_for
 
 pytestmark = pytest.mark.service
 
@@ -87,7 +87,7 @@ def _fleet(h: Hosts, run: str, scenario, out, *world_args: str, tls: bool = Fals
     h.service("b", "router-b", "router", "--config", str(d / "router-b.json5"))
     time.sleep(1.0)
     ticks = h.probe("a", "ticks", "sub", keys.tick(run), "--config", str(d / "viewer.json5"))
-    wait_line(ticks, lambda r: r.get("ready"), timeout=30)
+    wait_for(ticks, lambda r: r.get("ready"), timeout=30)
     if launcher:
         port, _ = _ports(h)
         h.start("a", "world", ["-m", "services.cli", "run", "--scenario", str(scenario), "--out", str(out),
@@ -159,7 +159,7 @@ def test_the_link_cut_for_10_s_loses_no_iteration(hosts, tmp_path, local):
     cut_at = 8
     _, ticks = _fleet(h, "hosts2", f, out, "--pace", "0.2")
     seen = []
-    row = wait_line(ticks, lambda r: seen.append(r) or (r.get("phase") == "stimuli" and r["iteration"] >= cut_at),
+    row = wait_for(ticks, lambda r: seen.append(r) or (r.get("phase") == "stimuli" and r["iteration"] >= cut_at),
                     timeout=90)
     t_cut = time.time()
     h.link(False)
@@ -203,7 +203,7 @@ def test_a_router_killed_and_started_again_loses_no_iteration(hosts, tmp_path, l
     h = hosts
     out = tmp_path / "run"
     d, ticks = _fleet(h, f"hosts6{host}", f, out, "--pace", "0.2")
-    wait_line(ticks, lambda r: r.get("phase") == "stimuli" and r["iteration"] >= 8, timeout=90)
+    wait_for(ticks, lambda r: r.get("phase") == "stimuli" and r["iteration"] >= 8, timeout=90)
     name = f"router-{host}"
     h.procs[name].send_signal(signal.SIGKILL)
     h.procs[name].wait(timeout=10)
@@ -226,7 +226,7 @@ def test_a_cut_longer_than_the_router_grace_coasts_the_vessels_behind_it_until_t
     sc, f = scenario_file(tmp_path, len(VESSELS), n)
     out = tmp_path / "run"
     _, ticks = _fleet(h, "hosts5", f, out, "--pace", "0.3", "--router-grace", "3")
-    row = wait_line(ticks, lambda r: r.get("phase") == "stimuli" and r["iteration"] >= 6, timeout=90)
+    row = wait_for(ticks, lambda r: r.get("phase") == "stimuli" and r["iteration"] >= 6, timeout=90)
     h.link(False)
     time.sleep(10.0)
     h.link(True)
@@ -265,7 +265,7 @@ def test_a_router_without_the_links_credentials_is_refused(hosts, tmp_path):
            "wrong-password": dict(good["transport"]["auth"]["usrpwd"], password="not-the-password")}
     h.service("a", "router-a", "router", "--config", str(d / "router.json5"))
     moves = h.probe("a", "world-probe", "sub", keys.all_vessels(run, "move"), "--config", str(d / "world.json5"))
-    wait_line(moves, lambda r: r.get("ready"), timeout=30)
+    wait_for(moves, lambda r: r.get("ready"), timeout=30)
     for name, usrpwd in bad.items():
         conf = json.loads(json.dumps(good))
         conf["transport"]["auth"]["usrpwd"] = {k: v for k, v in usrpwd.items() if v is not None}
@@ -273,12 +273,12 @@ def test_a_router_without_the_links_credentials_is_refused(hosts, tmp_path):
         h.service("b", name, "router", "--config", str(d / f"{name}.json5"))
         h.probe("b", f"put-{name}", "put", keys.move(run, "v0"), "--config", str(d / "agent-v0.json5"))
         with pytest.raises(TimeoutError):
-            wait_line(moves, lambda r: "key" in r, timeout=5.0)
+            wait_for(moves, lambda r: "key" in r, timeout=5.0)
         h.stop(f"put-{name}")
         h.stop(name)
     h.service("b", "router-b", "router", "--config", str(d / "router-b.json5"))
     h.probe("b", "put-good", "put", keys.move(run, "v0"), "--config", str(d / "agent-v0.json5"))
-    got = wait_line(moves, lambda r: "key" in r, timeout=20.0)
+    got = wait_for(moves, lambda r: "key" in r, timeout=20.0)
     assert got["key"] == keys.move(run, "v0")
 
 
@@ -299,10 +299,10 @@ def test_without_tls_the_link_interface_keeps_a_client_from_posing_as_the_main_r
         router = h.service("b", f"router-b-{interface}", "router", "--config", str(d / "router-b.json5"))
         time.sleep(1.0)
         stim = h.probe("b", f"v1-{interface}", "sub", keys.stimuli(run, "v1"), "--config", str(d / "agent-v1.json5"))
-        wait_line(stim, lambda r: r.get("ready"), timeout=30)
+        wait_for(stim, lambda r: r.get("ready"), timeout=30)
         h.probe("b", f"spoof-{interface}", "put", keys.stimuli(run, "v1"), "--config", str(d / "spoof.json5"))
         try:
-            wait_line(stim, lambda r: "key" in r, timeout=5.0)
+            wait_for(stim, lambda r: "key" in r, timeout=5.0)
             got[interface] = True
         except TimeoutError:
             got[interface] = False

@@ -247,7 +247,7 @@ def _apply_defaults(sc, keys: list):
             node = getattr(node, p, None)
             if node is None or not hasattr(type(node), "model_fields"):
                 raise ValueError(f"org_defaults {key!r}: {p!r} is not a section of the scenario")
-        fields = type(node).model_fields if hasattr(type(node), "model_fields") else {}
+        fields = type(node).model_fields  # the scenario or a section checked above
         if not path or name not in fields:
             raise ValueError(f"org_defaults {key!r}: no field {name!r} there")
         setattr(node, name, fields[name].get_default(call_default_factory=True))
