@@ -105,15 +105,36 @@ def test_r3_constraint_learning_smooths_the_path(tmp_path):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "not reproduced: self-reflection as the seed defines it, (intended + predicted) / 2 + current, "
-    "moves the request halfway toward the filter's learned answer, so a vessel that learned the "
-    "inertia turns about 30 % slower; at constant speed a path is shorter only if t90 comes "
-    "sooner, and the slower turns leave corners for later (docs/notes-search.md, R3)"))
+    "not reproduced with the seed's instinct 3: self-reflection as the seed defines it, "
+    "(intended + predicted) / 2 + current, moves the request halfway toward the filter's learned "
+    "answer, so a vessel that learned the inertia turns about 30 % slower; at constant speed a path "
+    "is shorter only if t90 comes sooner, and the slower turns leave corners for later. With the "
+    "shipped rules it holds (the next test; docs/notes-search.md sections 7 and 11)"))
 def test_r3_learning_gives_a_shorter_path_to_the_same_reduction(tmp_path):
     """The rest of the seed's R3 claim: t90 no later and a shorter path to t90."""
     a, b = _r3(tmp_path)
     assert b["t90"] is not None and a["t90"] is not None and b["t90"] <= a["t90"]
     assert b["path_length_to_t90_m"]["v0"] < a["path_length_to_t90_m"]["v0"]
+
+
+def test_r3_learning_pays_with_the_shipped_rules(tmp_path):
+    """The seed's whole R3 claim on Fig. 13/14's world with the ORG's shipped rules (instinct 4
+    and the designer's long-term rule): learning from constraints reaches t90 no later, on a
+    shorter path, turning less. Without it the vessel aims at the fringe cells around it and
+    turns back and forth between them (mean turn about 20 deg per iteration); the learned
+    constraints keep its requests within what the filter allows."""
+    from schemas.scenario import OrgSpec
+
+    shipped = OrgSpec()
+    rules = {"instincts": shipped.instincts, "longterm_rules": shipped.longterm_rules}
+    a = _run("paper-fig13", tmp_path, "off", **rules)
+    b = _run("paper-fig14", tmp_path, "on", **rules)
+    assert b["t90"] is not None and (a["t90"] is None or b["t90"] <= a["t90"])
+    # a path to the same reduction: a's whole path if a never reached it
+    a_path = a["path_length_to_t90_m"]["v0"] if a["t90"] is not None else a["path_length_m"]["v0"]
+    assert b["path_length_to_t90_m"]["v0"] < a_path
+    assert b["mean_abs_turn_deg"]["v0"] < a["mean_abs_turn_deg"]["v0"]
+    assert b["filter_corrections_m"]["v0"] < a["filter_corrections_m"]["v0"]
 
 
 @pytest.mark.parametrize("name", ["paper-fig15", "paper-fig16"])

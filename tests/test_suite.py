@@ -10,6 +10,7 @@ import pytest
 from schemas.scenario import LONGTERM_RULE, SEED_LONGTERM_RULE
 from services.bench.suite import (Case, SuiteError, Variant, case_scenario, geomean, load_suite, run_suite,
                                   summarise)
+from world.scenarios import load_scenario
 
 TINY_SCENARIO = """
 name = "tiny"
@@ -165,6 +166,16 @@ def test_the_shipped_suite_declares_the_issue_cases():
     fig15 = case_scenario(s.cases[names.index("paper-fig15")], org)
     assert fig15.org.instincts == ["instinct4"] and fig15.org.longterm_rules == [LONGTERM_RULE]
     assert fig15.sensing.t_physical_m == 6000.0 and fig15.vessels[0].start_m[:2] == (8000.0, 800.0)
+    # paper-fig13's file switches learning and speculation off (the seed's Fig. 13); the
+    # bench's ORG has them on, and its variants take each away
+    f13 = s.cases[names.index("paper-fig13")]
+    pinned = load_scenario("paper-fig13")
+    assert not pinned.org.learn_constraints and not pinned.speculation.enabled
+    sc = case_scenario(f13, org)
+    assert sc.org.learn_constraints and sc.org.self_reflect and sc.speculation.enabled
+    assert sc.sensing.t_physical_m == 3000.0
+    assert not case_scenario(f13, nospec).speculation.enabled and case_scenario(f13, nospec).org.learn_constraints
+    assert not case_scenario(f13, nolearn).org.learn_constraints and case_scenario(f13, nolearn).speculation.enabled
 
 
 def test_org_defaults_replace_what_the_scenario_pins(tmp_path):
