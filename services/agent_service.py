@@ -88,11 +88,13 @@ class SnapshotCache:
     iterations, possibly differently). ``gets`` counts the fetches, ``hits`` the
     snapshots served from the cache."""
 
-    def __init__(self):
+    def __init__(self, vessels=()):
         self.iteration: int | None = None
         self.snapshot = None
         self.gets = 0
         self.hits = 0
+        #: the vessels of the process: a get asks for what their alternates need
+        self.vessels = list(vessels)
 
     def get(self, iteration: int, fetch):
         if self.snapshot is not None and self.iteration == iteration:
@@ -114,9 +116,9 @@ class Frame:
     world's frame (grid, table, vessel order), the speculation runner and the snapshot
     of the current iteration."""
 
-    def __init__(self, sc, sharing: str, world, runner):
+    def __init__(self, sc, sharing: str, world, runner, vessels=()):
         self.sc, self.sharing, self.world, self.runner = sc, sharing, world, runner
-        self.snapshots = SnapshotCache()
+        self.snapshots = SnapshotCache(vessels)
 
     def close(self) -> None:
         """Remove the runner's shared files (:mod:`services.worker`), logging what it did."""
@@ -132,10 +134,11 @@ class Frame:
         close()
 
 
-def build_frame(info: ScenarioReply, workers: str = "fork", tag: str = "") -> Frame:
+def build_frame(info: ScenarioReply, workers: str = "fork", tag: str = "", vessels=()) -> Frame:
     """``workers``: ``fork`` (forked workers, the grid's arrays in shared files named
     after ``tag``, default the run), ``spawn`` (``python -m services.worker``, the whole
-    job on stdin) or ``inproc``."""
+    job on stdin) or ``inproc``; ``vessels``: the process's (its snapshot gets ask for
+    what their alternates need, default every vessel of the run)."""
     from org_agent.speculation import in_process_runner
     from services.worker import fork_runner, spawn_runner
     from world.sonar import build_sonar
@@ -147,7 +150,7 @@ def build_frame(info: ScenarioReply, workers: str = "fork", tag: str = "") -> Fr
     runner = {"fork": lambda: fork_runner(sc, table, tag=tag or info.run),
               "spawn": lambda: spawn_runner(sc),
               "inproc": lambda: in_process_runner(sc, table)}[workers]()
-    return Frame(sc, info.sharing, world, runner)
+    return Frame(sc, info.sharing, world, runner, vessels or info.vessels)
 
 
 class AgentService:
@@ -175,7 +178,7 @@ class AgentService:
 
         if self.vid not in info.vessels:
             raise SystemExit(f"vessel {self.vid!r} is not in run {self.run_id!r} (vessels: {info.vessels})")
-        f = frame or build_frame(info, self.workers)
+        f = frame or build_frame(info, self.workers, vessels=[self.vid])
         self.sc, self.sharing, self.world = f.sc, f.sharing, f.world
         self.snapshots = f.snapshots
         self.agent = VesselAgent(f.sc, f.world, self.vid, f.runner, f.sharing)
@@ -197,7 +200,8 @@ class AgentService:
         router restart); TimeoutError if the world has moved on or never answers."""
         end = time.monotonic() + self.snapshot_timeout_s
         while time.monotonic() < end:
-            for reply in self.z.get(f"{keys.snapshot(self.run_id)}?iteration={iteration}", timeout=10.0):
+            sel = f"{keys.snapshot(self.run_id)}?iteration={iteration};vessels={','.join(self.snapshots.vessels)}"
+            for reply in self.z.get(sel, timeout=10.0):
                 if reply.ok is None:
                     raise TimeoutError(f"the world has no snapshot of iteration {iteration}")
                 try:
@@ -205,7 +209,7 @@ class AgentService:
                     msg = from_wire(SnapshotReply, data)
                     if msg.run != self.run_id or msg.sender != "world":
                         raise Invalid("spoofed", f"snapshot from {msg.sender!r} of run {msg.run!r}")
-                    snap = inbound.snapshot(msg.snapshot, self.world, iteration)
+                    snap = inbound.snapshot(msg.snapshot, self.world, iteration, need=self.snapshots.vessels)
                     log.info("%s: snapshot of iteration %d fetched (%d bytes)", self.vid, iteration, len(data))
                     return snap
                 except WireError as e:
@@ -411,7 +415,7 @@ class AgentProcess:
             for vid in self.vessels:  # every vessel must be in the run before any is built
                 if vid not in info.vessels:
                     raise SystemExit(f"vessel {vid!r} is not in run {run!r} (vessels: {info.vessels})")
-            self.frame = build_frame(info, self.workers)
+            self.frame = build_frame(info, self.workers, vessels=self.vessels)
             for vid in self.vessels:
                 self.services[vid]._build(info, self.frame)
             decl.append(z.liveliness().declare_subscriber(keys.world_alive(run), self._on_world_token, history=True))

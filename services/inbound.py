@@ -148,8 +148,9 @@ def org_state(scenario, world, state, vid: str, stim=None, reference_org=None):
     return org
 
 
-def snapshot(d, world, iteration: int):
-    """A WorldSnapshot from ``d`` that fits ``world``'s grid and vessels at ``iteration``."""
+def snapshot(d, world, iteration: int, need=()):
+    """A WorldSnapshot from ``d`` that fits ``world``'s grid and vessels at ``iteration``;
+    under sharing ``none`` it carries the own maps of the vessels ``need``."""
     from world.world import WorldSnapshot
 
     if not isinstance(d, dict):
@@ -159,7 +160,8 @@ def snapshot(d, world, iteration: int):
     if s.iteration != iteration:
         raise Invalid("stale", f"snapshot of iteration {s.iteration}, asked for {iteration}")
     arrays = [("p_global", s.p_global), ("sensed", s.sensed)] + [(f"p_view[{k}]", v) for k, v in s.p_view.items()] \
-        + [(f"last_ping[{k}]", v) for k, v in s.last_ping.items()]
+        + [(f"last_ping[{k}]", v) for k, v in s.last_ping.items()] \
+        + ([("last_ping_global", s.last_ping_global)] if s.last_ping_global is not None else [])
     for name, a in arrays:
         if a.shape != (n,):
             raise Invalid("schema", f"snapshot {name} has shape {a.shape}, the grid has {n} cells")
@@ -168,6 +170,15 @@ def snapshot(d, world, iteration: int):
             raise Invalid("schema", f"snapshot {name} holds values outside [0, 1]")
     if set(s.vessels) != ids or not set(s.p_view) <= ids or not set(s.last_ping) <= ids or not set(s.active) <= ids:
         raise Invalid("schema", "snapshot vessels are not this run's")
+    if world.sharing == "none":
+        missing = [v for v in need if v not in s.p_view or v not in s.last_ping]
+        if missing:
+            raise Invalid("schema", f"snapshot without vessel {missing[0]}'s own map (sharing none)")
+    if s.last_ping_global is None and not s.last_ping:
+        raise Invalid("schema", "snapshot without any last pings")
+    if s.last_ping_global is not None and s.last_ping_global.size and \
+            (s.last_ping_global.min() < 0 or s.last_ping_global.max() > s.iteration):
+        raise Invalid("schema", f"snapshot last_ping_global outside iterations 0..{s.iteration}")
     for k, v in s.vessels.items():
         if not all(math.isfinite(float(x)) for x in (*v.position, *v.velocity, v.heading_deg, v.sonar_depth_m)):
             raise Invalid("schema", f"snapshot vessel {k}: a number is not finite")

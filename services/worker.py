@@ -248,6 +248,8 @@ def _snapshot_parts(snap: WorldSnapshot) -> tuple[dict, dict]:
     arrays.update({f"last_ping/{k}": v for k, v in snap.last_ping.items()})
     if snap.miss is not None:
         arrays["miss"], arrays["pings"] = snap.miss, snap.pings
+    if snap.last_ping_global is not None:
+        arrays["last_ping_global"] = snap.last_ping_global
     small = {"iteration": snap.iteration, "vessels": {k: v.to_dict() for k, v in snap.vessels.items()},
              "active": list(snap.active), "p_view": list(snap.p_view), "last_ping": list(snap.last_ping)}
     return small, arrays
@@ -259,7 +261,7 @@ def _snapshot_from_parts(small: dict, ref: dict) -> WorldSnapshot:
         return WorldSnapshot(int(small["iteration"]), a["p_global"], {k: a[f"p_view/{k}"] for k in small["p_view"]},
                              {k: a[f"last_ping/{k}"] for k in small["last_ping"]}, a["sensed"],
                              {k: VesselState.from_dict(v) for k, v in small["vessels"].items()},
-                             list(small["active"]), a.get("miss"), a.get("pings"))
+                             list(small["active"]), a.get("miss"), a.get("pings"), a.get("last_ping_global"))
     except (KeyError, TypeError) as e:
         raise SharedError(f"shared snapshot {ref.get('path')}: missing {e}") from None
 

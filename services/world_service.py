@@ -156,8 +156,8 @@ class WorldService:
         self.rec.pending = {name: [] for name in VIEW_ROWS}  # the rows each iteration's ViewFrame carries
         self._frames: list[tuple[int, bytes]] = []  # (iteration, ViewFrame) published so far, for world/frames
         self._phase: tuple | None = None  # (phase, iteration, leaves awaited)
-        self._snap = b""
-        self._snap_iteration = -1
+        #: (iteration, the speculation snapshot served, its encodings by the vessels asked for)
+        self._snap: tuple = (-1, None, {})
         sd = scenario.model_dump(mode="json")
         self._scenario_reply = to_wire(ScenarioReply(run=run, sender="world", iteration=self.world.iteration,
                                                      scenario=sd, sharing=sharing, seed=scenario.run.seed,
@@ -219,23 +219,39 @@ class WorldService:
         self._frames.append((w.iteration, self._put(keys.frame(self.run_id), msg)))
 
     def _on_snapshot_query(self, query):
+        """``world/snapshot?iteration=N;vessels=v0,v1``: what speculation alternates of those
+        vessels (default: every vessel) replay the world from (World.speculation_snapshot):
+        the shared arrays, and under sharing ``none`` those vessels' own maps. Encoded on
+        the first get of a set of vessels, then served from the encoding."""
         try:
+            it, src, encoded = self._snap  # one reference: the world's thread replaces it whole
             want = query.parameters.get("iteration")
-            snap, it = self._snap, self._snap_iteration
-            if want is not None and str(want)[:20] != str(it):
+            if src is None or (want is not None and str(want)[:20] != str(it)):
                 query.reply_err(f"the world is at iteration {it}, not {str(want)[:20]}".encode())
-            else:
-                query.reply(keys.snapshot(self.run_id), snap)
-                self.timing["snapshot_queries"] += 1  # only this thread writes these two
-                self.timing["snapshot_bytes"] += len(snap)
+                return
+            asked = query.parameters.get("vessels")
+            vessels = self.ids if asked is None else [v for v in str(asked)[:65536].split(",") if v]
+            unknown = [v for v in vessels if v not in self.ids]
+            if unknown or not vessels:
+                query.reply_err(f"no vessel {unknown[0][:40]!r} in run {self.run_id}".encode() if unknown
+                                else b"vessels: an empty list")
+                return
+            key = tuple(sorted(set(vessels))) if self.sharing == "none" else ()
+            data = encoded.get(key)
+            if data is None:
+                data = encoded[key] = to_wire(SnapshotReply(run=self.run_id, sender="world", iteration=it,
+                                                            snapshot=src.for_vessels(key).to_dict()))
+            query.reply(keys.snapshot(self.run_id), data)
+            self.timing["snapshot_queries"] += 1  # only the queries' thread writes these two
+            self.timing["snapshot_bytes"] += len(data)
         except Exception as e:  # noqa: BLE001
             log.warning("snapshot query: %s", e)
 
     def _set_snapshot(self):
-        s = self.world.snapshot()
-        self._snap = to_wire(SnapshotReply(run=self.run_id, sender="world", iteration=s.iteration,
-                                           snapshot=s.to_dict()))
-        self._snap_iteration = s.iteration
+        """The state the snapshot gets of this iteration are served from: copied here, in the
+        world's own thread, at a point where no phase is changing it."""
+        s = self.world.speculation_snapshot()
+        self._snap = (s.iteration, s, {})
 
     def _put(self, key: str, msg) -> bytes:
         data = to_wire(msg)

@@ -88,6 +88,26 @@ def test_a_garbage_snapshot_answer_is_rejected_not_fatal(scenario, stim_msg):
     assert svc._snapshot(0).iteration == 0
 
 
+def test_a_snapshot_is_checked_for_what_the_process_alternates_need(stim_msg):
+    """Under sharing none an alternate senses its vessel's own map: a snapshot without it
+    is refused naming the vessel; last pings beyond the snapshot's iteration are refused."""
+    from services import inbound
+    from world.world import World
+
+    _, w = stim_msg
+    none = World(w.scenario, w.table, sharing="none")
+    other = none.speculation_snapshot([none.vessel_ids[-1]])
+    vid = none.vessel_ids[0]
+    assert vid != none.vessel_ids[-1]
+    with pytest.raises(inbound.Invalid, match=f"vessel {vid}'s own map"):
+        inbound.snapshot(other.to_dict(), none, 0, need=[vid])
+    assert inbound.snapshot(none.speculation_snapshot([vid]).to_dict(), none, 0, need=[vid]).p_view.keys() == {vid}
+    late = w.speculation_snapshot()
+    late.last_ping_global[3] = 1  # a ping at iteration 1 in a snapshot of iteration 0
+    with pytest.raises(inbound.Invalid, match="last_ping_global outside iterations 0..0"):
+        inbound.snapshot(late.to_dict(), w, 0)
+
+
 def test_a_resent_stimuli_with_a_state_does_not_roll_the_org_back(scenario, stim_msg):
     """The world resends a phase message every second while it waits; when that message
     carries the ORG state to load (after the world resumed from a checkpoint) and the

@@ -101,6 +101,49 @@ def test_the_shared_path_gives_the_alternates_of_the_full_bytes_path(sharing):
     assert not d.exists()
 
 
+@pytest.mark.parametrize("sharing", ["map", "none"])
+def test_the_speculation_snapshot_replays_as_the_whole_one_with_a_few_arrays(sharing):
+    """World.speculation_snapshot: the alternates replayed from it (the library call and
+    through the workers' shared files) are those of the whole snapshot, bit for bit; it
+    holds three grid arrays in shared modes and two more per vessel asked for under
+    ``none``, whatever the fleet; its last pings are the fleet's elementwise max."""
+    from dataclasses import replace
+
+    from org_agent.speculation import run_alternate
+    from services.worker import fork_runner
+
+    sc = _sc(3)
+    table, whole, jobs = _jobs(sc, sharing, vid="v1")
+    w_ids = list(whole.vessels)
+    from world.world import World
+
+    w = World(sc, table, sharing=sharing)
+    w.restore(whole)
+    spec = w.speculation_snapshot(["v1"])
+    lp = np.maximum(np.maximum(whole.last_ping["v0"], whole.last_ping["v1"]), whole.last_ping["v2"])
+    assert lp.max() == whole.iteration and np.array_equal(spec.last_ping_global, lp)
+    grid = [spec.p_global, spec.sensed, spec.last_ping_global, *spec.p_view.values(), *spec.last_ping.values()]
+    assert len(grid) == (3 if sharing != "none" else 5) and spec.miss is None and spec.pings is None
+    assert set(spec.vessels) == set(w_ids)  # every vessel's state: the others' pings are predicted from them
+    assert np.array_equal(spec.p_global, whole.p_global) and np.array_equal(spec.sensed, whole.sensed)
+    reference = [run_alternate(j, sc, table) for j in jobs]
+    spec_jobs = [replace(j, snapshot=spec) for j in jobs]
+    _same([run_alternate(j, sc, table) for j in spec_jobs], reference)
+    runner = fork_runner(sc, table, tag="t-spec")
+    try:
+        _same(runner(spec_jobs), reference)
+    finally:
+        runner.close()
+    # the same from the whole snapshot's own selection (what the world service serves)
+    _same([run_alternate(replace(j, snapshot=whole.for_vessels(["v1"])), sc, table) for j in jobs], reference)
+    if sharing == "none":
+        other = w.speculation_snapshot(["v0"])
+        with pytest.raises(KeyError, match="'v1' has no map of its own"):
+            run_alternate(replace(jobs[0], snapshot=other), sc, table)
+        with pytest.raises(KeyError, match="no vessel 'v9'"):
+            w.speculation_snapshot(["v9"])
+
+
 def test_without_room_for_the_files_the_jobs_go_whole_down_the_pipes(tmp_path, caplog):
     from services.worker import fork_runner, job_to_bytes, result_from_bytes, run_job
 
@@ -322,9 +365,11 @@ def test_sigterm_removes_the_agent_process_shared_files(tmp_path):
 def test_a_failed_snapshot_is_not_cached_and_each_vessel_gets_its_error(tmp_path):
     """Two vessels of one frame against a real world waiting at iteration 0: a snapshot
     the world does not have fails for each vessel with the world's answer (nothing
-    cached), the one it has is fetched once and served to both."""
+    cached), the one it has is fetched once and served to both; it holds no vessel's own
+    map (sharing map), and a get for a vessel not in the run is refused by name."""
     import zenoh  # noqa: F401 - the session below
 
+    from schemas import keys
     from services.agent_service import AgentService, build_frame, fetch_scenario
     from zenoh_harness import Cluster, scenario_file
 
@@ -348,6 +393,17 @@ def test_a_failed_snapshot_is_not_cached_and_each_vessel_gets_its_error(tmp_path
         assert frame.snapshots.gets == 3 and frame.snapshots.hits == 1
         frame.snapshots.seen(0)
         assert frame.snapshots.snapshot is first  # the same iteration again: kept
+        # what a get asks for: the alternates of its vessels; in a shared mode no vessel's
+        # own map, so any set of vessels gets the same few arrays
+        assert frame.snapshots.vessels == ["v0", "v1"]
+        assert first.p_view == {} and first.last_ping == {} and first.last_ping_global.shape == first.p_global.shape
+
+        def get(sel):
+            (r,) = list(s.get(f"{keys.snapshot(c.run)}?iteration=0;{sel}", timeout=10))
+            return r.ok.payload.to_bytes() if r.ok is not None else r.err.payload.to_bytes()
+
+        assert get("vessels=v0") == get("vessels=v0,v1") == get("vessels=v1")
+        assert b"no vessel 'v7'" in get("vessels=v0,v7")
     finally:
         c.close()
 

@@ -71,13 +71,17 @@ class WorldSnapshot:
     #: per cell, prod of (1 - Pd) over every ping and the number of pings (None: none yet)
     miss: np.ndarray | None = None
     pings: np.ndarray | None = None
+    #: per cell, the last ping's iteration over the fleet (None: the max of ``last_ping``,
+    #: which then holds every vessel's); a speculation snapshot carries it instead
+    last_ping_global: np.ndarray | None = None
 
     def copy(self) -> "WorldSnapshot":
         return WorldSnapshot(self.iteration, self.p_global.copy(), {k: v.copy() for k, v in self.p_view.items()},
                              {k: v.copy() for k, v in self.last_ping.items()}, self.sensed.copy(),
                              dict(self.vessels), list(self.active),
                              None if self.miss is None else self.miss.copy(),
-                             None if self.pings is None else self.pings.copy())
+                             None if self.pings is None else self.pings.copy(),
+                             None if self.last_ping_global is None else self.last_ping_global.copy())
 
     def to_dict(self) -> dict:
         d = {"iteration": self.iteration, "p_global": self.p_global, "p_view": self.p_view,
@@ -85,18 +89,38 @@ class WorldSnapshot:
              "vessels": {k: v.to_dict() for k, v in self.vessels.items()}, "active": self.active}
         if self.miss is not None:
             d["miss"], d["pings"] = self.miss, self.pings
+        if self.last_ping_global is not None:
+            d["last_ping_global"] = self.last_ping_global
         return d
 
     @classmethod
     def from_dict(cls, d: dict) -> "WorldSnapshot":
-        miss = d.get("miss")
+        miss, lpg = d.get("miss"), d.get("last_ping_global")
         return cls(int(d["iteration"]), np.asarray(d["p_global"], dtype=float),
                    {k: np.asarray(v, dtype=float) for k, v in d["p_view"].items()},
                    {k: np.asarray(v, dtype=np.int64) for k, v in d["last_ping"].items()},
                    np.asarray(d["sensed"], dtype=bool),
                    {k: VesselState.from_dict(v) for k, v in d["vessels"].items()}, list(d["active"]),
                    None if miss is None else np.asarray(miss, dtype=float),
-                   None if miss is None else np.asarray(d["pings"], dtype=np.int64))
+                   None if miss is None else np.asarray(d["pings"], dtype=np.int64),
+                   None if lpg is None else np.asarray(lpg, dtype=np.int64))
+
+    def for_vessels(self, vessels) -> "WorldSnapshot":
+        """What a speculation alternate of any of ``vessels`` replays the world from
+        (:meth:`World.speculation_snapshot`), taken from this snapshot (not copied)."""
+        keep = set(vessels)
+        if self.last_ping_global is not None:
+            lpg = self.last_ping_global
+        elif self.last_ping:
+            lp = list(self.last_ping.values())
+            lpg = lp[0].copy()
+            for a in lp[1:]:
+                np.maximum(lpg, a, out=lpg)
+        else:
+            raise ValueError("a snapshot without any vessel's last pings")
+        own = lambda d: {k: v for k, v in d.items() if k in keep}  # noqa: E731
+        return WorldSnapshot(self.iteration, self.p_global, own(self.p_view), own(self.last_ping), self.sensed,
+                             dict(self.vessels), list(self.active), None, None, lpg)
 
 
 def default_starts(scenario: Scenario) -> list[tuple[tuple[float, float, float], float]]:
@@ -185,13 +209,16 @@ class World:
 
     def view(self, vid: str) -> np.ndarray:
         """The P_ND map vessel ``vid`` senses: its own for sharing ``none``, else global."""
-        return self.p_view[vid] if self.sharing == "none" else self.p_global
+        if self.sharing != "none":
+            return self.p_global
+        if vid not in self.p_view:
+            raise KeyError(f"vessel {vid!r} has no map of its own here (a snapshot for other vessels)")
+        return self.p_view[vid]
 
     def sense(self, vid: str) -> Stimuli:
         st = self.vessels[vid]
         idx, dist, bearing, dtheta = self._geometry(st, self.t_virtual, inclusive=True)
         se = self._se(st, bearing, dist, dtheta, idx)
-        last = self.last_ping[vid] if self.sharing == "none" else self.last_ping_global
         # other vessels: with a shared map the fleet's positions are shared too and sensed
         # like any internal representation, within T_virtual; with sharing none a vessel
         # knows only what its own sensor reaches, those within T_physical (Table 3)
@@ -204,6 +231,7 @@ class World:
                     others.append(op)
                     other_ids.append(oid)
         prob = self.view(vid)[idx].copy()
+        last = self.last_ping[vid] if self.sharing == "none" else self.last_ping_global
         if self.claims and self.sharing != "none":
             prob = self._claimed(vid, idx, prob)
         return Stimuli(self.iteration, st, idx, self.positions[idx], dist, bearing, dtheta, se,
@@ -275,6 +303,21 @@ class World:
         return WorldSnapshot(self.iteration, self.p_global, self.p_view, self.last_ping, self.sensed,
                              dict(self.vessels), list(self.active), self.miss, self.pings).copy()
 
+    def speculation_snapshot(self, vessels=None) -> WorldSnapshot:
+        """What a speculation alternate of any of ``vessels`` (default: every vessel) needs
+        to replay this world: the shared map, the sensed marks, the fleet's states and the
+        last ping over the fleet; under sharing ``none`` also those vessels' own maps and
+        last pings (what they sense), in shared modes no per-vessel array (a vessel there
+        senses the shared map). Not the measures (miss, pings), which an alternate does not
+        score. A few grid arrays whatever the fleet's size, not two per vessel; a copy."""
+        own = (self.vessel_ids if vessels is None else list(vessels)) if self.sharing == "none" else []
+        unknown = [v for v in own if v not in self.p_view]
+        if unknown:
+            raise KeyError(f"no vessel {unknown[0]!r} in this world")
+        return WorldSnapshot(self.iteration, self.p_global.copy(), {v: self.p_view[v].copy() for v in own},
+                             {v: self.last_ping[v].copy() for v in own}, self.sensed.copy(), dict(self.vessels),
+                             list(self.active), None, None, self.last_ping_global.copy())
+
     def restore(self, snap: WorldSnapshot, copy: bool = True) -> None:
         """The world as ``snap`` was. ``copy=False`` adopts the snapshot's arrays instead
         of copying them (the world then writes into them): only for a snapshot that is
@@ -285,12 +328,15 @@ class World:
         self.p_global = snap.p_global
         self.p_view = dict(snap.p_view)
         self.last_ping = dict(snap.last_ping)
-        lp = list(snap.last_ping.values())
-        if not lp:
-            raise ValueError("a snapshot without any vessel's last pings")
-        self.last_ping_global = lp[0].copy()  # the elementwise max over the vessels, one array at a time
-        for a in lp[1:]:
-            np.maximum(self.last_ping_global, a, out=self.last_ping_global)
+        if snap.last_ping_global is not None:
+            self.last_ping_global = snap.last_ping_global
+        else:
+            lp = list(snap.last_ping.values())
+            if not lp:
+                raise ValueError("a snapshot without any vessel's last pings")
+            self.last_ping_global = lp[0].copy()  # the elementwise max over the vessels, one array at a time
+            for a in lp[1:]:
+                np.maximum(self.last_ping_global, a, out=self.last_ping_global)
         self.sensed = snap.sensed
         # a snapshot without the measures (older checkpoints) restarts them from "no ping"
         self.miss = snap.miss if snap.miss is not None else np.ones(self.grid.n)
@@ -365,8 +411,14 @@ class World:
         if idx.size == 0:
             return
         self.p_global[idx] = bayes_no_detection(self.p_global[idx], pd, self.pfa)
-        self.p_view[vid][idx] = bayes_no_detection(self.p_view[vid][idx], pd, self.pfa)
-        self.last_ping[vid][idx] = self.iteration
+        view = self.p_view.get(vid)
+        if view is not None:
+            view[idx] = bayes_no_detection(view[idx], pd, self.pfa)
+            self.last_ping[vid][idx] = self.iteration
+        elif self.sharing == "none":
+            raise KeyError(f"vessel {vid!r} has no map of its own here (a snapshot for other vessels)")
+        # else: restored from a speculation snapshot, whose shared modes carry no vessel's own
+        # map (nothing reads it there: the vessel senses the shared map and last pings)
         self.last_ping_global[idx] = self.iteration
         self.miss[idx] *= 1.0 - pd
         self.pings[idx] += 1
