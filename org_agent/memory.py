@@ -149,7 +149,7 @@ class Row:
     def _content_plan(self, key: tuple, build):
         plan = self._by_content.get(key)
         if plan is None:
-            if len(self._by_content) >= 16:
+            if len(self._by_content) >= 64:
                 del self._by_content[next(iter(self._by_content))]
             self._by_content[key] = plan = build()
         return plan
@@ -172,8 +172,27 @@ class Row:
                 pl.space = space  # id(space) stays this space's while the plan is kept
                 return pl
 
-            plan = self._content_plan(key + (cv.tobytes(), ca.tobytes(), types.tobytes()), build)
+            plan = self._typed_plan(key, int(u_type), cv, ca, types, build)
             cache[key] = plan
+        return plan
+
+    def _typed_plan(self, key: tuple, u_type: int, cv, ca, types, build):
+        """The plan by content. A cluster of another type than the inputs' cannot match
+        them (Eq. 2 matches types), and its row of an all-Gaussian plan holds zeros
+        whatever its values (A = 0 where W is false, so its m is exp(+-0) x 0 = +0): such
+        a plan is also kept under a key of the matching clusters' content alone, so a
+        change to a cluster of another type (a constraint rule merged every iteration)
+        finds it instead of building the same bits again. A plan with non-Gaussian
+        columns reads every cluster's values there, and keeps the whole content's key."""
+        match = types == u_type
+        if match.all():
+            return self._content_plan(key + (cv.tobytes(), ca.tobytes(), types.tobytes()), build)
+        lean = key + ("typed", types.tobytes(), cv[match].tobytes(), ca[match].tobytes())
+        plan = self._by_content.get(lean)
+        if plan is None:
+            plan = self._content_plan(key + (cv.tobytes(), ca.tobytes(), types.tobytes()), build)
+            if not plan.live or plan.all_gauss:
+                self._content_plan(lean, lambda: plan)
         return plan
 
     def reaction_plan(self, space: PropertySpace) -> tuple[ReactionPlan, list]:

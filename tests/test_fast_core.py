@@ -207,6 +207,44 @@ def test_react_cache_follows_learning():
     check()
 
 
+@pytest.mark.parametrize("triangular", [False, True])
+def test_a_constraint_merged_keeps_the_stimuli_plan(triangular):
+    """A constraint rule (another type) merged every iteration: the stimuli's membership
+    plan of an all-Gaussian space is found again, not rebuilt (the same object), and REACT
+    stays the reference's bit for bit (sign of zero included); with a non-Gaussian column
+    the plan reads every cluster's values and is rebuilt. A rule of the stimuli's own type
+    learned: rebuilt, and still the reference's."""
+    rng = np.random.default_rng(5)
+    space = _space(triangular)
+    core = _core(space, rng, n_rules=6)
+    stim = _stimuli(space, rng, 900)
+    batch = stimulus_batch(stim)
+    row = core.rows["rt"]
+    built = []
+    orig = fuzzy.MembershipPlan.__init__
+
+    def counting(self, sp, u_active, u_type, *a):
+        built.append(int(u_type))
+        orig(self, sp, u_active, u_type, *a)
+
+    _same(core.react(SensedBatch(stim)), _reference_react(core, batch))
+    fuzzy.MembershipPlan.__init__ = counting
+    try:
+        for k in range(3):
+            cons = MemoryObject(PropertyObject(IRT).set(P.DPOS, [300.0 + 7 * k, -200.0, 0.0]),
+                                PropertyObject(IRT).set(P.DPOS, [250.0 - 5 * k, -150.0, 0.0]), origin="constraint")
+            assert core.learn(cons, k + 1)["event"] == "merged"
+            _same(core.react(SensedBatch(stim)), _reference_react(core, batch))
+        assert (built.count(RT) >= 1) if triangular else (built.count(RT) == 0)
+        built.clear()
+        assert core.learn(_random_rule(space, rng), 9)["event"] in ("created", "replaced")
+        _same(core.react(SensedBatch(stim)), _reference_react(core, batch))
+        assert built.count(RT) >= 1
+    finally:
+        fuzzy.MembershipPlan.__init__ = orig
+    assert any(mo.origin == "constraint" and mo.merge_count >= 3 for mo in row.items)
+
+
 def test_longterm_goal_refresh_is_seen():
     """Goals are refreshed in place every iteration (then row.changed()); REACT of the
     goals must see the new values although the rules' plans are kept."""
