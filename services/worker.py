@@ -60,6 +60,7 @@ import numpy as np
 from org_agent.speculation import Experiment, SpecJob, SpecResult, run_alternate
 from schemas.codec import decode, encode
 from schemas.scenario import Scenario
+from services.worker_slots import host_slots
 from world.sonar import build_sonar
 from world.sonar.table import SETable
 from world.world import VesselState, WorldSnapshot
@@ -349,38 +350,45 @@ def _child(conn) -> None:
 
 
 class _ForkPool:
-    """Not a pool: a fork server that starts one fresh process per alternate."""
+    """Not a pool of processes: a fork server that starts one fresh process per
+    alternate, each while this process holds one of the host's worker slots
+    (:mod:`services.worker_slots`: at most N workers on the host at once, N its cores)."""
 
-    def __init__(self):
+    def __init__(self, slots=None):
         import multiprocessing as mp
 
         self.ctx = mp.get_context("forkserver")
         self.ctx.set_forkserver_preload(["services.worker"])
         self.spawned = 0
+        self.slots = slots if slots is not None else host_slots()
+
+    def _start(self, data: bytes):
+        parent, child = self.ctx.Pipe()
+        p = self.ctx.Process(target=_child, args=(child,), daemon=True)
+        p.start()
+        child.close()
+        self.spawned += 1
+        try:
+            parent.send_bytes(data)
+        except OSError:  # the worker died at once: its finish reports it
+            pass
+        return p, parent
+
+    @staticmethod
+    def _finish(handle) -> bytes:
+        p, conn = handle
+        try:
+            return conn.recv_bytes()
+        except EOFError:
+            p.join()
+            raise RuntimeError(f"speculation worker {p.pid} died (exit code {p.exitcode})") from None
+        finally:
+            conn.close()
+            p.join()
 
     def run(self, payloads: list[bytes]) -> list[bytes]:
-        procs = []
-        for data in payloads:
-            parent, child = self.ctx.Pipe()
-            p = self.ctx.Process(target=_child, args=(child,), daemon=True)
-            p.start()
-            child.close()
-            parent.send_bytes(data)
-            procs.append((p, parent))
-        self.spawned += len(procs)
-        out, dead = [], None
-        for p, conn in procs:  # every worker is waited for before the caller drops their files
-            try:
-                out.append(conn.recv_bytes())
-            except EOFError:
-                p.join()
-                dead = dead or f"speculation worker {p.pid} died (exit code {p.exitcode})"
-            conn.close()
-        for p, _ in procs:
-            p.join()
-        if dead:
-            raise RuntimeError(dead)
-        return out
+        # every worker is waited for before the caller drops their files
+        return self.slots.run(payloads, self._start, self._finish)
 
 
 class _Shared:
@@ -470,11 +478,12 @@ def fork_runner(scenario: Scenario, table: SETable | None = None, tag: str = "",
     ``shared``: the jobs' grid-sized arrays go through shared files (module docstring;
     ``table``: the scenario's SE table, shared too, else each worker builds it; once
     written, the table's own SE array is replaced by a read-only map of the file), not
-    the pipes; ``root``: where their directory goes (default :func:`shm_root`). If the
+    the pipes; ``root``: where their directory and the host's worker slots
+    (:mod:`services.worker_slots`) go (default :func:`shm_root`). If the
     files cannot be written (no room, no such folder) a speculation's jobs go whole down
     the pipes, with a warning. ``run.close()`` removes the files (also done at exit);
     ``run.stats()`` counts alternates, bytes piped and shared."""
-    pool = _ForkPool()
+    pool = _ForkPool(host_slots(root))
     sd = scenario.model_dump(mode="json")
     share = _Shared(table, tag, root)
 
