@@ -152,15 +152,14 @@ class HostSlots:
         return out
 
 
-def host_slots(root: str | Path | None = None) -> HostSlots:
-    """The host's slots under ``root`` (default the shared-memory root of the workers'
-    files; that root if ``root`` cannot hold the directory), N from :func:`slot_count`."""
-    from services.worker import shm_root
-
+def host_slots(root: str | Path, fallback: str | Path | None = None) -> HostSlots:
+    """The host's slots under ``root`` (the shared-memory root of the workers' files;
+    ``fallback`` if ``root`` cannot hold the directory), N from :func:`slot_count`."""
     n = slot_count()
-    if root is not None:
-        try:
-            return HostSlots(n, Path(root) / SLOTS_DIR)
-        except OSError as e:
-            log.warning("speculation worker slots: %s; using %s", e, shm_root())
-    return HostSlots(n, shm_root() / SLOTS_DIR)
+    if fallback is None:
+        return HostSlots(n, Path(root) / SLOTS_DIR)
+    try:
+        return HostSlots(n, Path(root) / SLOTS_DIR)
+    except OSError as e:
+        log.warning("speculation worker slots: %s; using %s", e, fallback)
+    return HostSlots(n, Path(fallback) / SLOTS_DIR)

@@ -113,4 +113,6 @@ def test_the_fork_runner_runs_its_alternates_under_the_host_slots(tmp_path, monk
     finally:
         runner.close()
     _same(got, [run_alternate(j, sc, table) for j in jobs])
-    assert host_slots(tmp_path / "missing" / "x").dir.name == "orgsearch-slots"  # made if missing
+    assert host_slots(tmp_path / "missing" / "x").dir == tmp_path / "missing" / "x" / "orgsearch-slots"  # made
+    (tmp_path / "file").write_text("")
+    assert host_slots(tmp_path / "file", tmp_path / "b").dir == tmp_path / "b" / "orgsearch-slots"  # the fallback
