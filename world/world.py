@@ -407,18 +407,18 @@ class World:
         return idx, pd
 
     def _ping(self, vid: str) -> None:
+        view = self.p_view.get(vid)
+        # restored from a speculation snapshot, a shared mode's world holds no vessel's own
+        # map (nothing reads it there: the vessel senses the shared map and last pings)
+        if view is None and self.sharing == "none":
+            raise KeyError(f"vessel {vid!r} has no map of its own here (a snapshot for other vessels)")
         idx, pd = self.ping_pd(self.vessels[vid])
         if idx.size == 0:
             return
         self.p_global[idx] = bayes_no_detection(self.p_global[idx], pd, self.pfa)
-        view = self.p_view.get(vid)
         if view is not None:
             view[idx] = bayes_no_detection(view[idx], pd, self.pfa)
             self.last_ping[vid][idx] = self.iteration
-        elif self.sharing == "none":
-            raise KeyError(f"vessel {vid!r} has no map of its own here (a snapshot for other vessels)")
-        # else: restored from a speculation snapshot, whose shared modes carry no vessel's own
-        # map (nothing reads it there: the vessel senses the shared map and last pings)
         self.last_ping_global[idx] = self.iteration
         self.miss[idx] *= 1.0 - pd
         self.pings[idx] += 1
