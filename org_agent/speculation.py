@@ -80,6 +80,8 @@ class SpecResult:
     experiment: Experiment
     wall_s: float = 0.0
     path: list = field(default_factory=list)
+    #: CPU seconds of the alternate (in a worker: the worker process's whole life)
+    cpu_s: float = 0.0
 
 
 def _random_rule(space: PropertySpace, rng: np.random.Generator) -> MemoryObject:
@@ -181,7 +183,7 @@ def run_alternate(job: SpecJob, scenario, table, own: bool = False) -> SpecResul
     from org_agent.memory import _mo_from_state
     from world.world import World
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     world = World(scenario, table, sharing=job.sharing, reset=False)  # the snapshot sets its state
     world.restore(job.snapshot, copy=not own)
     world.active = [job.vessel_id]
@@ -204,7 +206,7 @@ def run_alternate(job: SpecJob, scenario, table, own: bool = False) -> SpecResul
         org.observe(st)
         path.append(st.position[:2])
     score = float((p0 - world.view(job.vessel_id)).sum())
-    return SpecResult(score, org.knowledge(), exp, time.perf_counter() - t0, path)
+    return SpecResult(score, org.knowledge(), exp, time.perf_counter() - t0, path, time.process_time() - c0)
 
 
 Runner = Callable[[list[SpecJob]], list[SpecResult]]
@@ -236,6 +238,7 @@ def speculate(org, snapshot, sharing: str, runner: Runner) -> dict:
     org.speculations += 1
     scores = [r.score for r in results]
     entry["scores"] = scores
+    entry["alternates_cpu_s"] = [round(r.cpu_s, 6) for r in results]
     best = int(np.argmax(scores[1:])) + 1
     sp = org.scenario.speculation
     need = scores[0] * (1.0 + sp.margin) + sp.margin_abs

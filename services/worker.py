@@ -54,6 +54,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import time
 import weakref
 from pathlib import Path
 
@@ -332,16 +333,18 @@ def _job_from_dict(d: dict) -> tuple[SpecJob, Scenario, SETable]:
 def run_job(data: bytes) -> bytes:
     """One job (either form) -> its result. The snapshot's arrays are this worker's own
     (decoded from the bytes, or a copy-on-write map), so the world writes into them."""
+    c0 = time.process_time()
     job, scenario, table = _job_from_dict(decode(data))
     r = run_alternate(job, scenario, table, own=True)
+    cpu = time.process_time() - c0  # the job's CPU, its decoding included (not the fork)
     return encode({"score": r.score, "knowledge": r.knowledge, "experiment": r.experiment.to_dict(),
-                   "wall_s": r.wall_s, "path": [list(p) for p in r.path]})
+                   "wall_s": r.wall_s, "path": [list(p) for p in r.path], "cpu_s": cpu})
 
 
 def result_from_bytes(data: bytes) -> SpecResult:
     d = decode(data)
     return SpecResult(float(d["score"]), d["knowledge"], Experiment.from_dict(d["experiment"]), float(d["wall_s"]),
-                      [tuple(p) for p in d["path"]])
+                      [tuple(p) for p in d["path"]], float(d.get("cpu_s", 0.0)))
 
 
 def _child(conn) -> None:

@@ -31,3 +31,44 @@ def test_a_bad_fleet_list_is_refused_naming_it(arg):
     p = subprocess.run([sys.executable, "-c", "from services.cli import main; raise SystemExit(main())",
                         "bench", "--system", "--vessels", arg], capture_output=True, text=True, timeout=60)
     assert p.returncode == 2 and "--vessels" in p.stderr and repr(arg) in p.stderr
+
+
+def test_the_alternates_cpu_is_summed_from_the_speculation_log(tmp_path):
+    import json
+
+    from services.bench.system import alternates_cpu
+
+    log = tmp_path / "speculation.jsonl"
+    rows = [{"iteration": 5, "alternates_cpu_s": [0.25, 0.5, 0.125]}, {"iteration": 5, "skipped": "no new experiment"},
+            {"iteration": 10, "alternates_cpu_s": [1.0]}]
+    log.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    assert alternates_cpu(log) == {"alternates": 4, "cpu_s": 1.875}
+    assert alternates_cpu(tmp_path / "none.jsonl") == {"alternates": 0, "cpu_s": 0.0}
+
+
+def test_a_speculation_logs_each_alternates_cpu():
+    """speculate's entry: one CPU figure per alternate (the unchanged ORG first), each the
+    alternate's own process time, so positive and below its wall time plus a margin."""
+    from org_agent.factory import make_org
+    from org_agent.speculation import in_process_runner, speculate
+    from world.scenarios import load_scenario
+    from world.sonar import build_sonar
+    from world.world import World
+
+    sc = load_scenario("paper-fig15")
+    table = build_sonar(sc)
+    w = World(sc, table)
+    org = make_org(sc, w, "v0")
+    for _ in range(5):
+        st = w.step({"v0": org.decide(w.sense("v0")).move})
+        org.observe(st["v0"])
+    runs = []
+
+    def runner(jobs):
+        runs.extend(in_process_runner(sc, table)(jobs))
+        return runs[-len(jobs):]
+
+    entry = speculate(org, w.snapshot(), "map", runner)
+    cpu = entry["alternates_cpu_s"]
+    assert len(cpu) == len(entry["scores"]) == len(runs) == 3
+    assert all(0.0 < c <= r.wall_s + 0.01 for c, r in zip(cpu, runs))

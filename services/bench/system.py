@@ -200,4 +200,22 @@ def system_bench(iterations: int | None = None, fleet=(1, 3, 8), scenario: str =
                     f"{spec['piped_bytes'] / max(1, spec['alternates']) / 1e3:.1f} kB per alternate "
                     f"({spec['alternates']} alternates); shared files {spec['snapshot_bytes'] / due / 1e6:.1f} MB "
                     f"of snapshot per speculation iteration, table {spec['table_bytes'] / 1e6:.0f} MB once per process")
+            cpu = alternates_cpu(run_dir / "speculation.jsonl")
+            results[k]["alternates_cpu_s"] = cpu
+            if cpu["alternates"]:
+                out(f"  speculation's own work: {cpu['alternates']} alternates, {cpu['cpu_s']:.1f} s of CPU in all "
+                    f"({cpu['cpu_s'] / cpu['alternates'] * 1e3:.1f} ms each): at least "
+                    f"{cpu['cpu_s'] / max(1, os.cpu_count() or 1):.1f} s of the run on {os.cpu_count()} cores")
     return results
+
+
+def alternates_cpu(spec_log: Path) -> dict:
+    """The speculation alternates' CPU seconds summed over a run's speculation.jsonl (each
+    alternate's job, measured in its worker): the work that no scheduling removes."""
+    n, total = 0, 0.0
+    if Path(spec_log).exists():
+        for line in Path(spec_log).read_text().splitlines():
+            cpu = json.loads(line).get("alternates_cpu_s") or []
+            n += len(cpu)
+            total += float(sum(cpu))
+    return {"alternates": n, "cpu_s": total}
