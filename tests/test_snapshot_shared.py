@@ -135,7 +135,9 @@ def test_the_speculation_snapshot_replays_as_the_whole_one_with_a_few_arrays(sha
     finally:
         runner.close()
     # the same from the whole snapshot's own selection (what the world service serves)
-    _same([run_alternate(replace(j, snapshot=whole.for_vessels(["v1"])), sc, table) for j in jobs], reference)
+    sel = whole.for_vessels(["v1"])
+    assert set(sel.p_view) == set(sel.last_ping) == {"v1"} and np.array_equal(sel.last_ping_global, lp)
+    _same([run_alternate(replace(j, snapshot=sel), sc, table) for j in jobs], reference)
     if sharing == "none":
         other = w.speculation_snapshot(["v0"])
         with pytest.raises(KeyError, match="'v1' has no map of its own"):
