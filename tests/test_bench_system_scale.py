@@ -48,7 +48,10 @@ def test_the_alternates_cpu_is_summed_from_the_speculation_log(tmp_path):
 
 def test_a_speculation_logs_each_alternates_cpu():
     """speculate's entry: one CPU figure per alternate (the unchanged ORG first), each the
-    alternate's own process time, so positive and below its wall time plus a margin."""
+    alternate's own process time, so positive and at most its wall time on every core
+    (not a running total)."""
+    import os
+
     from org_agent.factory import make_org
     from org_agent.speculation import in_process_runner, speculate
     from world.scenarios import load_scenario
@@ -71,4 +74,4 @@ def test_a_speculation_logs_each_alternates_cpu():
     entry = speculate(org, w.snapshot(), "map", runner)
     cpu = entry["alternates_cpu_s"]
     assert len(cpu) == len(entry["scores"]) == len(runs) == 3
-    assert all(0.0 < c <= r.wall_s + 0.01 for c, r in zip(cpu, runs))
+    assert all(0.0 < c <= (os.cpu_count() or 1) * r.wall_s + 0.01 for c, r in zip(cpu, runs))
