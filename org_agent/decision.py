@@ -43,9 +43,8 @@ def self_reflect(core: Core, v_intended, v_prev):
 
 def internal_longterm(core: Core, state: PropertyObject):
     """REACT to the ORG's current state as an INTERNAL|LT stimulus (internal instincts):
-    the Reaction, or None when nothing reacts."""
-    if not core.can_react(INTERNAL | LONGTERM):
-        return None
+    the Reaction, or None when nothing reacts (the ORG calls it only when
+    ``core.can_react(INTERNAL | LONGTERM)``, so that it builds the state only then)."""
     s = state.copy()
     s.type = INTERNAL | LONGTERM
     r = core.react(s.as_batch())

@@ -359,13 +359,13 @@ class _ForkPool:
     alternate, each while this process holds one of the host's worker slots
     (:mod:`services.worker_slots`: at most N workers on the host at once, N its cores)."""
 
-    def __init__(self, slots=None):
+    def __init__(self, slots):
         import multiprocessing as mp
 
         self.ctx = mp.get_context("forkserver")
         self.ctx.set_forkserver_preload(["services.worker"])
         self.spawned = 0
-        self.slots = slots if slots is not None else host_slots(shm_root())
+        self.slots = slots
 
     def _start(self, data: bytes):
         parent, child = self.ctx.Pipe()
@@ -488,7 +488,7 @@ def fork_runner(scenario: Scenario, table: SETable | None = None, tag: str = "",
     files cannot be written (no room, no such folder) a speculation's jobs go whole down
     the pipes, with a warning. ``run.close()`` removes the files (also done at exit);
     ``run.stats()`` counts alternates, bytes piped and shared."""
-    pool = _ForkPool(host_slots(shm_root()) if root is None else host_slots(root, shm_root()))
+    pool = _ForkPool(host_slots(shm_root() if root is None else root, shm_root()))
     sd = scenario.model_dump(mode="json")
     share = _Shared(table, tag, root)
 

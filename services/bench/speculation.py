@@ -25,9 +25,9 @@ import os
 import resource
 import time
 
-__all__ = ["speculation_bench", "big_scenario"]
+from services.bench.micro import DEPTHS_13
 
-DEPTHS_13 = [15.0 * k for k in range(13)]
+__all__ = ["speculation_bench", "big_scenario"]
 
 
 def big_scenario(side: int = 256, vessels: int = 3):
