@@ -157,3 +157,42 @@ def test_cli_generate_summary_and_errors(tmp_path, capsys):
     assert best - 3.0 - 8.0 <= se3["min"] < se3["mean"] < se3["max"]
     assert main(["sonar", "generate", "--scenario", "no-such-scenario"]) == 2
     assert "no scenario named" in capsys.readouterr().err
+
+
+def _analytic_se_by_hand(sc: Scenario, x: float, y: float, zs: float, az_deg: float, r: float, zt: float) -> float:
+    """The analytic model's SE at one table entry, from its docstring's equations."""
+    s, (sx, sy, _) = sc.sonar, sc.grid.size_m
+    f2 = (s.frequency_hz / 1000.0) ** 2
+    thorp = 0.11 * f2 / (1 + f2) + 44 * f2 / (4100 + f2) + 2.75e-4 * f2 + 0.003
+    a = np.deg2rad(az_deg)  # counter-clockwise from north: (east, north) = (-sin, cos)
+    mx, my = min(max(x - np.sin(a) * r / 2, 0), sx), min(max(y + np.cos(a) * r / 2, 0), sy)
+    mld = s.mixed_layer_m + s.mixed_layer_variation_m * np.sin(2 * np.pi * mx / sx) * np.cos(np.pi * my / sy)
+    tl = 20 * np.log10(r) + thorp * r / 1000.0
+    if (zs < mld) != (zt < mld):
+        tl += 4.0 * min(1.0, r / 2000.0)
+    wd = s.water_depth_m + s.water_depth_variation_m * np.cos(np.pi * mx / sx + 0.7) * np.sin(np.pi * my / sy + 0.3)
+    deepest = s.water_depth_m + s.water_depth_variation_m
+    tl += 0.5 * min(max((deepest - wd) / (2 * s.water_depth_variation_m), 0.0), 1.0) * r / 1000.0
+    nl = s.noise_spectrum_level_db + 10 * np.log10(s.bandwidth_hz)
+    return s.source_level_db - 2 * tl - (nl - s.directivity_index_db) - s.detection_threshold_db
+
+
+def test_the_analytic_table_built_slice_by_slice_holds_the_equations_everywhere(monkeypatch):
+    """The table is computed a few platform rows at a time (its temporaries stay small on a
+    big area): with one row per slice, entries in the first, a middle and the last slice,
+    above and below the layer, equal the sonar equation worked out at that entry."""
+    import world.sonar.analytic as analytic
+
+    sc = Scenario.model_validate({"grid": {"size_m": [24000.0, 20000.0, 195.0]}})
+    monkeypatch.setattr(analytic, "_SLICE_VALUES", 1)  # every platform row its own slice
+    t = AnalyticSonar().table(sc)
+    assert t.se.shape[:2] == (6, 5)
+    rng = np.random.default_rng(3)
+    for i in (0, 2, 5):
+        for _ in range(6):
+            j, k, a, m, d = (int(rng.integers(n)) for n in t.se.shape[1:])
+            want = _analytic_se_by_hand(sc, t.platform_x[i], t.platform_y[j], t.sonar_depths[k],
+                                        t.azimuths_deg[a], t.ranges[m], t.depths[d])
+            assert t.se[i, j, k, a, m, d] == pytest.approx(want, abs=1e-9), (i, j, k, a, m, d)
+    monkeypatch.setattr(analytic, "_SLICE_VALUES", 10**9)  # the whole table in one slice
+    assert np.array_equal(AnalyticSonar().table(sc).se, t.se)

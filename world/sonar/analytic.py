@@ -34,6 +34,8 @@ from world.sonar.table import SETable, platform_axis
 __all__ = ["AnalyticSonar", "thorp_db_per_km", "mixed_layer_depth", "water_depth"]
 
 AZIMUTHS = np.array([0.0, 90.0, 180.0, 270.0])
+#: table values computed per slice of platform rows (about 16 MB of float64)
+_SLICE_VALUES = 2_000_000
 
 
 def thorp_db_per_km(f_hz: float) -> float:
@@ -66,6 +68,22 @@ class AnalyticSonar:
         ranges = s.range_step_m * (np.arange(s.n_ranges) + 0.5)
         depths = s.depth_step_m * (np.arange(s.n_depths) + 1.0)
 
+        shape = (len(px), len(py), len(zs), len(AZIMUTHS), len(ranges), len(depths))
+        se = np.empty(shape)
+        # a few platform rows at a time: the temporaries of one slice (TL, the layer test,
+        # the path midpoints) stay small beside the table (a 256 x 256 km area's table is
+        # 409 MB; built whole, its temporaries took 1.28 GB); every value is the same
+        per_row = int(np.prod(shape[1:]))
+        rows = max(1, _SLICE_VALUES // max(per_row, 1))
+        for i in range(0, len(px), rows):
+            se[i:i + rows] = self._se(scenario, px[i:i + rows], py, zs, ranges, depths)
+        return SETable(px, py, zs, AZIMUTHS.copy(), ranges, depths, se, source="analytic")
+
+    @staticmethod
+    def _se(scenario: Scenario, px, py, zs, ranges, depths) -> np.ndarray:
+        """SE (px, py, zs, az, r, zt) for these platform positions."""
+        s = scenario.sonar
+        sx, sy, _ = scenario.grid.size_m
         # broadcast axes: (px, py, zs, az, r, zt)
         PX = px[:, None, None, None, None, None]
         PY = py[None, :, None, None, None, None]
@@ -90,6 +108,5 @@ class AnalyticSonar:
 
         nl = s.noise_spectrum_level_db + 10.0 * np.log10(s.bandwidth_hz)
         se = s.source_level_db - 2.0 * tl - (nl - s.directivity_index_db) - s.detection_threshold_db
-        se = np.broadcast_to(se, (len(px), len(py), len(zs), len(AZIMUTHS), len(ranges), len(depths)))
-        return SETable(px, py, zs, AZIMUTHS.copy(), ranges, depths, np.ascontiguousarray(se, dtype=float),
-                       source="analytic")
+        return se
+
