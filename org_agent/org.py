@@ -22,7 +22,7 @@ from org_agent.longterm import current_waypoint, goal_from_stimulus, longterm_re
 from org_agent.memory import Core
 from org_agent.properties import EXTERNAL, INTERNAL, LONGTERM, REACTIVE, P, PropertySpace
 from org_agent.rules import parse_rule, rule_text
-from org_agent.sensing import PEER_TYPE, SensedBatch, attention_focus, peer_batch
+from org_agent.sensing import PEER_TYPE, SensedBatch, area_of, attention_focus, peer_batch
 from org_agent.symbols import PropertyObject
 from schemas.scenario import SEED_LONGTERM_RULE, Scenario
 from world.physics import Move, VesselState
@@ -71,6 +71,7 @@ class Org:
         self.vessel_index = vessel_index
         self.seed = scenario.run.seed if seed is None else int(seed)
         self.space = space
+        self.area = area_of(space)  # what EDGE is measured from
         o = self.spec
         # a human pattern is followed however far its next waypoint lies: with static
         # goals the seed's long-term rule (distance-free) joins the long-term rules
@@ -141,7 +142,7 @@ class Org:
             top = float(top)
             scale = 1.0 / top if top > 1e-6 else 1.0
         self.prob_scale = scale
-        batch = SensedBatch(stim, scale)
+        batch = SensedBatch(stim, scale, self.area)
         r = self.core.react(batch)
         ddist, ok = r.effect(P.DDIST)
         indicator = np.where(ok & (r.indicator >= self.spec.min_firing), r.indicator, 0.0)  # no NaN

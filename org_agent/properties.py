@@ -2,8 +2,12 @@
 
 Every property has an index, a size (POS and POS' hold 3 elements, the rest 1), a range
 [lo, hi] per element, a membership-function type and a sigma. A symbol's values are one
-flat float vector over *columns* (one column per element, 23 in all), so a batch of
-stimuli is a (S, 23) matrix and the fuzzy core works on whole matrices.
+flat float vector over *columns* (one column per element, 24 in all), so a batch of
+stimuli is a (S, 24) matrix and the fuzzy core works on whole matrices.
+
+The seed's properties (Table 1) and one of the designer's: EDGE, a sensed cell's distance
+from the nearest edge of the area, [0, half the shorter side] (docs/notes-search.md
+section 13: the ORG left the strip along the edge for last).
 
 Ranges follow the SPEC defaults, with three deliberate choices documented here:
 - PROB' is [-1, 1]: the ORG's own PROB' is a signed change of its mean P_ND;
@@ -46,6 +50,9 @@ class P(IntEnum):
     NUM_OBJECTS = 16
     DNUM_OBJECTS = 17
     SNR_DEPTH = 18
+    #: the designer's (not the seed's Table 1): a sensed cell's distance from the nearest
+    #: edge of the area, m (org_agent.sensing)
+    EDGE = 19
 
 
 NAMES = {p: p.name.lower() for p in P}
@@ -146,6 +153,7 @@ class PropertySpace:
             P.NUM_OBJECTS: [(1.0, max(15.0, float(scenario.org.num_objects)))],
             P.DNUM_OBJECTS: [(0.0, 5.0)],
             P.SNR_DEPTH: [(min(scenario.sonar.sonar_depths_m), max(scenario.sonar.sonar_depths_m))],
+            P.EDGE: [(0.0, min(sx, sy) / 2.0)],
         }
         lo = np.array([r[0] for p in P for r in ranges[p]], dtype=float)
         hi = np.array([r[1] for p in P for r in ranges[p]], dtype=float)

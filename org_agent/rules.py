@@ -20,6 +20,8 @@ INTENT properties are effects that map to no motor function; they say what a rul
 ``instinct4`` is the designer's reduction instinct (not the seed's, docs/notes-search.md
 section 10): P_ND very large where the sonar's signal excess is 0 dB, the Pd = 0.5 range
 where Pd(SE) is steepest, so a step toward the cell gains the most detection probability.
+``edge`` is the designer's edge instinct (section 13 there): P_ND very large at the
+area's edge (the EDGE property) half T_physical away.
 """
 
 from __future__ import annotations
@@ -43,6 +45,13 @@ INSTINCTS = {
     # property. SE = 0 is where Pd(SE) = Phi((SE + TS mean) / sigma) is steepest at the
     # default TS mean 0: the cells whose detection a step toward them improves the most
     "instinct4": "IF prob IS large_pos AND sir IS 0 THEN ddist IS large_neg INTENT dprob IS large_neg",
+    # the designer's edge instinct: unsearched water at the area's edge about half
+    # T_physical away draws the vessel in, so the strip along the edge is swept on the
+    # way, not left for the end (instinct 4 keeps unsearched water at the sonar's fringe
+    # and the boundary images keep the vessel half a sweep width inside;
+    # docs/notes-search.md section 13)
+    "edge": ("IF prob IS large_pos AND edge IS 0 AND dist IS 0.5*t_physical "
+             "THEN ddist IS large_neg INTENT dprob IS large_neg"),
 }
 
 

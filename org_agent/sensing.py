@@ -2,7 +2,8 @@
 
 Every stimulus within T_virtual becomes a row of one StimulusBatch (the properties of
 Table 1: SIR, P_ND, DIST, POS, THETA' and the iteration of the last ping; false targets
-also carry RxSS). REACT gives each a reaction and a membership indicator; the top N by
+also carry RxSS). Given the area (the ORG knows it: its POS range), a stimulus also
+carries EDGE, its distance from the nearest edge of the area (the designer's property). REACT gives each a reaction and a membership indicator; the top N by
 indicator are the attention focus.
 """
 
@@ -13,7 +14,7 @@ import numpy as np
 from org_agent.properties import EXTERNAL, N_PROPS, REACTIVE, VESSEL, P, PropertySpace
 from org_agent.symbols import PropertyObject, StimulusBatch
 
-__all__ = ["stimulus_batch", "SensedBatch", "attention_focus", "peer_batch", "boundary_images", "STIMULUS_PROPS",
+__all__ = ["stimulus_batch", "SensedBatch", "area_of", "edge_distance", "attention_focus", "peer_batch", "boundary_images", "STIMULUS_PROPS",
            "PEER_TYPE"]
 
 #: other searchers: vessels sensed nearby, and the ORG's images in the boundary
@@ -23,9 +24,24 @@ PEER_TYPE = EXTERNAL | REACTIVE | VESSEL
 STIMULUS_PROPS = (P.DIST, P.POS, P.PROB, P.ITER, P.DTHETA, P.SIR)
 
 
-def stimulus_batch(stim, prob_scale: float = 1.0) -> StimulusBatch:
+def area_of(space: PropertySpace) -> tuple[float, float, float, float]:
+    """(x0, y0, x1, y1) of the area: the x and y of the ORG's POS range."""
+    c = PropertySpace.cols(P.POS)
+    (x0, y0), (x1, y1) = space.lo[c][:2], space.hi[c][:2]
+    return float(x0), float(y0), float(x1), float(y1)
+
+
+def edge_distance(pos: np.ndarray, area) -> np.ndarray:
+    """(S,) distance of each position (S, 3) from the nearest edge of ``area`` (x0, y0,
+    x1, y1), m; 0 on the edge, negative outside."""
+    x0, y0, x1, y1 = area
+    x, y = pos[:, 0], pos[:, 1]
+    return np.minimum(np.minimum(x - x0, x1 - x), np.minimum(y - y0, y1 - y))
+
+
+def stimulus_batch(stim, prob_scale: float = 1.0, area=None) -> StimulusBatch:
     """A :class:`world.Stimuli` as one batch of EXTERNAL|REACTIVE symbols; PROB is the
-    sensed P_ND times ``prob_scale``."""
+    sensed P_ND times ``prob_scale``; with ``area`` (:func:`area_of`) also EDGE."""
     S = stim.n
     cols = PropertySpace.cols
     vals = np.zeros((S, PropertySpace.n_cols))
@@ -39,6 +55,9 @@ def stimulus_batch(stim, prob_scale: float = 1.0) -> StimulusBatch:
     active = np.zeros((S, N_PROPS), dtype=bool)
     active[:, list(STIMULUS_PROPS)] = True
     active[:, P.RXSS] = stim.rxss
+    if area is not None:
+        vals[:, cols(P.EDGE)] = edge_distance(stim.pos, area)[:, None]
+        active[:, P.EDGE] = True
     return StimulusBatch(EXTERNAL | REACTIVE, active, vals)
 
 
@@ -50,9 +69,10 @@ class SensedBatch:
 
     type = EXTERNAL | REACTIVE
 
-    def __init__(self, stim, prob_scale: float = 1.0):
+    def __init__(self, stim, prob_scale: float = 1.0, area=None):
         self._stim = stim
         self._scale = prob_scale
+        self._area = area
         self.n = stim.n
         self._src: dict = {}
         self._bounds: dict = {}
@@ -82,6 +102,8 @@ class SensedBatch:
                 src = stim.se
             elif p == P.RXSS:
                 src = self._rx
+            elif p == P.EDGE and self._area is not None:
+                src = edge_distance(stim.pos, self._area)
             else:
                 src = np.zeros(self.n)
             self._src[c] = src = np.asarray(src)
@@ -134,6 +156,7 @@ class SensedBatch:
         a = np.zeros(N_PROPS, dtype=bool)
         a[list(STIMULUS_PROPS)] = True
         a[P.RXSS] = rxss
+        a[P.EDGE] = self._area is not None
         return a
 
     def groups(self) -> list:
@@ -151,7 +174,7 @@ class SensedBatch:
 
     def batch(self) -> StimulusBatch:
         if self._full is None:
-            self._full = stimulus_batch(self._stim, self._scale)
+            self._full = stimulus_batch(self._stim, self._scale, self._area)
         return self._full
 
     @property
@@ -179,6 +202,8 @@ class SensedBatch:
         values[cols(P.DTHETA)] = stim.dtheta[i]
         values[cols(P.SIR)] = stim.se[i]
         values[cols(P.RXSS)] = self._rx[i]
+        if self._area is not None:
+            values[cols(P.EDGE)] = edge_distance(stim.pos[i:i + 1], self._area)[0]
         return PropertyObject(self.type, self._active_row(bool(self._rx[i])), values)
 
 

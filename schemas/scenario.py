@@ -273,9 +273,10 @@ class OrgSpec(_Model):
     #: membership / reaction variants: "text" (default) or "listing" (SPEC section 12)
     variant: Literal["text", "listing"] = "text"
     #: rules in the rule language of SPEC section 6. The defaults are the designer's
-    #: reduction instinct and long-term rule (docs/notes-search.md section 10); the
-    #: paper-fig scenarios pin the seed's (``instinct1``-``3``, SEED_LONGTERM_RULE)
-    instincts: list[str] = ["instinct4"]
+    #: reduction instinct, edge instinct and long-term rule (docs/notes-search.md sections
+    #: 10 and 13); the paper-fig scenarios pin the seed's (``instinct1``-``3``,
+    #: SEED_LONGTERM_RULE)
+    instincts: list[str] = ["instinct4", "edge"]
     longterm_rules: list[str] = [LONGTERM_RULE]
     #: static long-term goals: a human-defined pattern of waypoints (x, y, z), followed in
     #: order through the long-term rules; each is reached when the vessel passes within

@@ -1,6 +1,6 @@
-"""The designer's rules that are the shipped default (docs/notes-search.md section 10):
-instinct 4 on the SIR property and the long-term rule that prefers goals just beyond the
-sensor's reach. Memberships by hand from Eq. 2 (SPEC section 4): for a Gaussian column
+"""The designer's rules that are the shipped default (docs/notes-search.md sections 10
+and 13): instinct 4 on the SIR property, the edge instinct on the EDGE property and the
+long-term rule that prefers goals just beyond the sensor's reach. Memberships by hand from Eq. 2 (SPEC section 4): for a Gaussian column
 m_k = exp(-sigma ((u - v) / r)^2), r = max(|hi - v|, |lo - v|), sigma 5 for PROB and 20
 for the rest; both conditions' properties are active in the stimuli, so p_j = 1."""
 
@@ -13,6 +13,7 @@ from org_agent.factory import make_org, space_for
 from org_agent.memory import Core
 from org_agent.properties import EXTERNAL, LONGTERM, N_PROPS, REACTIVE, P, PropertySpace
 from org_agent.rules import INSTINCTS, parse_rule
+from org_agent.sensing import SensedBatch, stimulus_batch
 from org_agent.symbols import StimulusBatch
 from schemas.scenario import LONGTERM_RULE, SEED_LONGTERM_RULE, OrgSpec, Scenario
 from world.scenarios import load_scenario
@@ -26,9 +27,11 @@ def _scenario(**org):
         "vessels": [{"id": "v0", "start_m": [8000.0, 8000.0, 0.0], "heading_deg": 90.0}]})
 
 
-def test_the_shipped_rules_are_instinct4_and_the_designers_longterm_rule():
-    assert OrgSpec().instincts == ["instinct4"] and OrgSpec().longterm_rules == [LONGTERM_RULE]
+def test_the_shipped_rules_are_instinct4_the_edge_instinct_and_the_designers_longterm_rule():
+    assert OrgSpec().instincts == ["instinct4", "edge"] and OrgSpec().longterm_rules == [LONGTERM_RULE]
     assert INSTINCTS["instinct4"] == "IF prob IS large_pos AND sir IS 0 THEN ddist IS large_neg INTENT dprob IS large_neg"
+    assert INSTINCTS["edge"] == ("IF prob IS large_pos AND edge IS 0 AND dist IS 0.5*t_physical "
+                                 "THEN ddist IS large_neg INTENT dprob IS large_neg")
     # the paper's scenarios reproduce the seed: its instinct and its long-term rule
     for name in ("paper-fig8", "paper-fig13", "paper-fig15", "paper-fig16"):
         sc = load_scenario(name)
@@ -169,3 +172,52 @@ def test_a_goal_learned_from_a_stimulus_carries_its_position_prob_and_distance(f
         assert mo.condition.get(P.PROB) == pytest.approx(min(stim.prob[i] * 1.5, 1.0))
         assert mo.condition.get(P.DIST) == pytest.approx(stim.dist[i])
         assert sorted(int(p) for p in mo.condition.props()) == sorted([int(P.POS), int(P.PROB), int(P.DIST)])
+
+
+def test_edge_is_each_sensed_cells_distance_from_the_nearest_edge():
+    """EDGE by hand: min(x, X - x, y, Y - y) for the cell centres of a 16 x 12 km area."""
+    sc = Scenario.model_validate({"grid": {"size_m": [16000.0, 12000.0, 195.0]}, "speculation": {"enabled": False},
+                                  "vessels": [{"id": "v0", "start_m": [3000.0, 9000.0, 0.0]}]})
+    w = World(sc)
+    org = make_org(sc, w, "v0")
+    assert org.area == (0.0, 0.0, 16000.0, 12000.0)
+    c = PropertySpace.cols(P.EDGE)
+    assert (org.space.lo[c][0], org.space.hi[c][0]) == (0.0, 6000.0)  # half the shorter side
+    stim = w.sense("v0")
+    want = {(500.0, 11500.0): 500.0, (3500.0, 9500.0): 2500.0, (6500.0, 6500.0): 5500.0, (12500.0, 4500.0): 3500.0}
+    fast, full = SensedBatch(stim, 1.0, org.area), stimulus_batch(stim, 1.0, org.area)
+    for (x, y), e in want.items():
+        i = int(np.flatnonzero((stim.pos[:, 0] == x) & (stim.pos[:, 1] == y))[0])
+        assert fast.source(c.start)[i] == e and full.values[i, c.start] == e and fast.row(i).get(P.EDGE) == e
+        assert full.active[i, P.EDGE] and fast.row(i).active[P.EDGE]
+    assert not stimulus_batch(stim).active[:, P.EDGE].any()  # no area given: not sensed
+
+
+def test_edge_instinct_membership_by_hand_and_its_pull_to_the_edge():
+    """The edge instinct's m = exp(-5 (p - 1)^2) exp(-20 (e / r_e)^2) exp(-20 ((d - 3000) / r_d)^2),
+    r_e = 8000 (the condition 0 in [0, 8000]), r_d = 13000 (3000 in [0, 16000]). On a uniform
+    prior a vessel 2.5 km inside the west edge, heading north: unsearched cells on the edge
+    about 3 km away rank first, so the ORG steers west; with instinct 4 alone it attends to
+    the cells at SE 0 dB all round and heads on north-east, away from the edge."""
+    base = {"sensing": {"t_physical_m": 6000.0, "t_virtual_m": 16000.0}, "speculation": {"enabled": False},
+            "vessels": [{"id": "v0", "start_m": [2500.0, 8000.0, 0.0], "heading_deg": 0.0}]}
+    sc = Scenario.model_validate({**base, "org": {"instincts": ["edge"], "longterm_rules": [],
+                                                  "dynamic_lt_goals": False, "relative_prob": False,
+                                                  "separation": False, "self_reflect": False}})
+    w = World(sc)
+    org = make_org(sc, w, "v0")
+    stim = w.sense("v0")
+    e = np.minimum(np.minimum(stim.pos[:, 0], 16000.0 - stim.pos[:, 0]), np.minimum(stim.pos[:, 1], 16000.0 - stim.pos[:, 1]))
+    m = (np.exp(-5.0 * (stim.prob - 1.0) ** 2) * np.exp(-20.0 * (e / 8000.0) ** 2)
+         * np.exp(-20.0 * ((stim.dist - 3000.0) / 13000.0) ** 2))
+    r = org.core.react(SensedBatch(stim, 1.0, org.area))
+    assert r.indicator == pytest.approx(m, rel=1e-9)
+    d = org.decide(stim)
+    assert np.all(stim.pos[np.isin(stim.idx, d.winners), 0] == 500.0)  # the edge column
+    assert d.intended[0] < 0  # toward the edge
+    alone = Scenario.model_validate({**base, "org": {"instincts": ["instinct4"], "longterm_rules": [],
+                                                     "dynamic_lt_goals": False, "relative_prob": False,
+                                                     "separation": False, "self_reflect": False}})
+    w2 = World(alone)
+    d2 = make_org(alone, w2, "v0").decide(w2.sense("v0"))
+    assert d2.intended[0] > 0

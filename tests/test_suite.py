@@ -7,10 +7,13 @@ from pathlib import Path
 
 import pytest
 
-from schemas.scenario import LONGTERM_RULE, SEED_LONGTERM_RULE
+from schemas.scenario import LONGTERM_RULE, SEED_LONGTERM_RULE, OrgSpec
 from services.bench.suite import (Case, SuiteError, Variant, case_scenario, geomean, load_suite, run_suite,
                                   summarise)
 from world.scenarios import load_scenario
+
+#: the shipped instincts (tests/test_designer_rules.py states them)
+SHIPPED_INSTINCTS = OrgSpec().instincts
 
 TINY_SCENARIO = """
 name = "tiny"
@@ -164,7 +167,7 @@ def test_the_shipped_suite_declares_the_issue_cases():
     assert case_scenario(s.cases[names.index("paper-fig15-x3")]).vessels.__len__() == 3
     # the ORG as shipped on the paper's worlds, whose files pin the seed's rules
     fig15 = case_scenario(s.cases[names.index("paper-fig15")], org)
-    assert fig15.org.instincts == ["instinct4"] and fig15.org.longterm_rules == [LONGTERM_RULE]
+    assert fig15.org.instincts == SHIPPED_INSTINCTS and fig15.org.longterm_rules == [LONGTERM_RULE]
     assert fig15.sensing.t_physical_m == 6000.0 and fig15.vessels[0].start_m[:2] == (8000.0, 800.0)
     # paper-fig13's file switches learning and speculation off (the seed's Fig. 13); the
     # bench's ORG has them on, and its variants take each away
@@ -186,7 +189,7 @@ def test_org_defaults_replace_what_the_scenario_pins(tmp_path):
     assert sc.org.instincts == ["instinct3"] and sc.org.longterm_rules == [SEED_LONGTERM_RULE]
     f.write_text('org_defaults = ["org.instincts"]\n' + body)
     sc = case_scenario(load_suite(f).cases[0])
-    assert sc.org.instincts == ["instinct4"] and sc.org.longterm_rules == [SEED_LONGTERM_RULE]
+    assert sc.org.instincts == SHIPPED_INSTINCTS and sc.org.longterm_rules == [SEED_LONGTERM_RULE]
     assert not sc.org.learn_constraints  # the rest of the file stands
     f.write_text('org_defaults = ["org.instincts"]\n' + body + 'overrides = { "org.instincts" = ["instinct2"] }\n')
     assert case_scenario(load_suite(f).cases[0]).org.instincts == ["instinct2"]  # overrides come after
