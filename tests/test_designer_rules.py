@@ -13,7 +13,7 @@ from org_agent.factory import make_org, space_for
 from org_agent.memory import Core
 from org_agent.properties import EXTERNAL, LONGTERM, N_PROPS, REACTIVE, P, PropertySpace
 from org_agent.rules import INSTINCTS, parse_rule
-from org_agent.sensing import SensedBatch, stimulus_batch
+from org_agent.sensing import SensedBatch, edge_distance, stimulus_batch
 from org_agent.symbols import StimulusBatch
 from schemas.scenario import LONGTERM_RULE, SEED_LONGTERM_RULE, OrgSpec, Scenario
 from world.scenarios import load_scenario
@@ -157,7 +157,7 @@ def test_a_goal_learned_from_a_stimulus_carries_its_position_prob_and_distance(f
     """The dynamic goal (VI.C.1) is the stimulus as sensed: its POS, its PROB (P_ND times
     the ORG's scale, capped at 1) and its DIST, remembered for its cell; both batch kinds."""
     from org_agent.longterm import GOAL_TYPE, goal_from_stimulus
-    from org_agent.sensing import SensedBatch, stimulus_batch
+    from org_agent.sensing import SensedBatch, edge_distance, stimulus_batch
 
     sc = _scenario()
     w = World(sc)
@@ -191,6 +191,9 @@ def test_edge_is_each_sensed_cells_distance_from_the_nearest_edge():
         assert fast.source(c.start)[i] == e and full.values[i, c.start] == e and fast.row(i).get(P.EDGE) == e
         assert full.active[i, P.EDGE] and fast.row(i).active[P.EDGE]
     assert not stimulus_batch(stim).active[:, P.EDGE].any()  # no area given: not sensed
+    # an area whose corner is not the origin: 2 km x 3 km off it, 10 x 8 km
+    pos = np.array([[2500.0, 9000.0, -30.0], [7000.0, 3200.0, 0.0], [11900.0, 7000.0, 0.0], [13000.0, 7000.0, 0.0]])
+    assert edge_distance(pos, (2000.0, 3000.0, 12000.0, 11000.0)).tolist() == [500.0, 200.0, 100.0, -1000.0]
 
 
 def test_edge_instinct_membership_by_hand_and_its_pull_to_the_edge():

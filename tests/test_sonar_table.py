@@ -196,3 +196,9 @@ def test_the_analytic_table_built_slice_by_slice_holds_the_equations_everywhere(
             assert t.se[i, j, k, a, m, d] == pytest.approx(want, abs=1e-9), (i, j, k, a, m, d)
     monkeypatch.setattr(analytic, "_SLICE_VALUES", 10**9)  # the whole table in one slice
     assert np.array_equal(AnalyticSonar().table(sc).se, t.se)
+    # the axes the entries stand for: range cells of 500 m by their centres (250 ... 14,750 m),
+    # the text's 13 target depths every 15 m (15 ... 195 m), platforms every 4 km centred
+    assert t.ranges[0] == 250.0 and t.ranges[-1] == 14750.0 and np.all(np.diff(t.ranges) == 500.0)
+    assert t.depths[0] == 15.0 and t.depths[-1] == 195.0 and len(t.depths) == 13
+    assert list(t.platform_x) == [2000.0, 6000.0, 10000.0, 14000.0, 18000.0, 22000.0]
+    assert list(t.platform_y) == [2000.0, 6000.0, 10000.0, 14000.0, 18000.0]
