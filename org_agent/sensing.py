@@ -3,8 +3,9 @@
 Every stimulus within T_virtual becomes a row of one StimulusBatch (the properties of
 Table 1: SIR, P_ND, DIST, POS, THETA' and the iteration of the last ping; false targets
 also carry RxSS). Given the area (the ORG knows it: its POS range), a stimulus also
-carries EDGE, its distance from the nearest edge of the area (the designer's property). REACT gives each a reaction and a membership indicator; the top N by
-indicator are the attention focus.
+carries EDGE, its distance from the nearest edge of the area (the designer's property).
+REACT gives each a reaction and a membership indicator; the top N by indicator are the
+attention focus.
 """
 
 from __future__ import annotations
@@ -14,8 +15,8 @@ import numpy as np
 from org_agent.properties import EXTERNAL, N_PROPS, REACTIVE, VESSEL, P, PropertySpace
 from org_agent.symbols import PropertyObject, StimulusBatch
 
-__all__ = ["stimulus_batch", "SensedBatch", "area_of", "edge_distance", "attention_focus", "peer_batch", "boundary_images", "STIMULUS_PROPS",
-           "PEER_TYPE"]
+__all__ = ["stimulus_batch", "SensedBatch", "area_of", "edge_distance", "attention_focus", "peer_batch",
+           "boundary_images", "STIMULUS_PROPS", "PEER_TYPE"]
 
 #: other searchers: vessels sensed nearby, and the ORG's images in the boundary
 PEER_TYPE = EXTERNAL | REACTIVE | VESSEL

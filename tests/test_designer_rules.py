@@ -1,8 +1,9 @@
 """The designer's rules that are the shipped default (docs/notes-search.md sections 10
 and 13): instinct 4 on the SIR property, the edge instinct on the EDGE property and the
-long-term rule that prefers goals just beyond the sensor's reach. Memberships by hand from Eq. 2 (SPEC section 4): for a Gaussian column
-m_k = exp(-sigma ((u - v) / r)^2), r = max(|hi - v|, |lo - v|), sigma 5 for PROB and 20
-for the rest; both conditions' properties are active in the stimuli, so p_j = 1."""
+long-term rule that prefers goals just beyond the sensor's reach. Memberships by hand
+from Eq. 2 (SPEC section 4): for a Gaussian column m_k = exp(-sigma ((u - v) / r)^2),
+r = max(|hi - v|, |lo - v|), sigma 5 for PROB and 20 for the rest; every condition's
+properties are active in the stimuli, so p_j = 1."""
 
 import math
 
@@ -210,7 +211,8 @@ def test_edge_instinct_membership_by_hand_and_its_pull_to_the_edge():
     w = World(sc)
     org = make_org(sc, w, "v0")
     stim = w.sense("v0")
-    e = np.minimum(np.minimum(stim.pos[:, 0], 16000.0 - stim.pos[:, 0]), np.minimum(stim.pos[:, 1], 16000.0 - stim.pos[:, 1]))
+    x, y = stim.pos[:, 0], stim.pos[:, 1]
+    e = np.minimum(np.minimum(x, 16000.0 - x), np.minimum(y, 16000.0 - y))
     m = (np.exp(-5.0 * (stim.prob - 1.0) ** 2) * np.exp(-20.0 * (e / 8000.0) ** 2)
          * np.exp(-20.0 * ((stim.dist - 3000.0) / 13000.0) ** 2))
     r = org.core.react(SensedBatch(stim, 1.0, org.area))
