@@ -76,7 +76,8 @@ from schemas.messages import (VIEW_ROWS, EventMsg, FilteredMsg, KnowledgeMsg, Le
                               VesselStateModel, WireError, from_wire, to_wire)
 from services import inbound, wire
 from services.inbound import Invalid
-from services.runs.run_folder import Recorder, quantize_map, standard_json, stop_reason, winner_properties
+from services.runs.run_folder import (Recorder, quantize_map, scenario_area, standard_json, stop_reason,
+                                      winner_properties)
 from world.physics import InvalidMove
 from world.sonar import build_sonar
 from world.world import World, WorldSnapshot
@@ -623,7 +624,8 @@ class WorldService:
         moves = {vid: wire.move(m) for vid, m in replies.items()}
         decisions = {vid: wire.decision(m.decision, moves[vid], i) for vid, m in replies.items()}
         events = {vid: list(m.events) for vid, m in replies.items()}
-        sensed = {vid: winner_properties(stims[vid], decisions[vid].winners, decisions[vid].prob_scale)
+        area = scenario_area(self.sc)
+        sensed = {vid: winner_properties(stims[vid], decisions[vid].winners, decisions[vid].prob_scale, area)
                   for vid in decisions}
         spec_s = [float(m.timing.get("speculation_s", 0.0)) for m in replies.values()]
         agent_s = [float(m.timing.get("act_s", 0.0)) for m in replies.values()]

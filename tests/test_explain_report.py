@@ -88,6 +88,8 @@ def test_explain_iteration_reports_the_winners_and_the_firing_strengths(org_run)
         assert s["cell"] == d["winners"][k]
         # PROB as the ORG sensed it: P_ND relative to the most probable it knows (relative_prob)
         assert s["prob_sensed"] == pytest.approx(min(s["prob"] * d["prob_scale"], 1.0), abs=2e-6)
+        x, y, _ = s["pos"]  # EDGE: the distance from the nearest edge of the 8 x 8 km area
+        assert s["edge"] == pytest.approx(min(x, 8000.0 - x, y, 8000.0 - y), abs=1e-3)
         assert d["strengths"][k][j] == pytest.approx(_instinct3_strength(s["prob_sensed"], s["dist"], s["dtheta"], 3000.0,
                                                                          16000.0), abs=2e-6)
     text = explain_iteration(org_run, 3, "v0")
@@ -97,6 +99,7 @@ def test_explain_iteration_reports_the_winners_and_the_firing_strengths(org_run)
     col = [d["strengths"][k][j] for k in range(len(d["winners"]))]
     assert f"max {max(col):.3g}" in text
     assert text.count("rules firing:") == len(d["winners"])
+    assert f"{d['stimuli'][0]['edge'] / 1000:.1f} km from the edge" in text
 
 
 def test_explain_cli(org_run, capsys):

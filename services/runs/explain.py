@@ -314,6 +314,7 @@ def explain_decision(d: dict, ctx: RuleContext, rules_at: dict[int, dict], final
                     + (f" (sensed as {s['prob_sensed']:.3f} of the most probable)"
                        if "prob_sensed" in s and abs(s["prob_sensed"] - s["prob"]) > 5e-7 else "") + ", "
                     f"distance {s['dist'] / 1000:.2f} km, dTHETA {s['dtheta']:.0f} deg, SE {s['se']:+.1f} dB"
+                    + (f", {s['edge'] / 1000:.1f} km from the edge" if "edge" in s else "")
                     + (", false target" if s.get("rxss") else ""))
         fired = [(ids[j], strengths[k][j]) for j in range(len(ids)) if k < len(strengths) and strengths[k][j] > 0]
         fired.sort(key=lambda t: -t[1])

@@ -14,7 +14,7 @@ from pathlib import Path
 from org_agent.agent import VesselAgent
 from org_agent.speculation import in_process_runner
 from services.runs.progress import iteration_bar
-from services.runs.run_folder import Recorder, winner_properties
+from services.runs.run_folder import Recorder, scenario_area, winner_properties
 from services.worker import pool_runner
 from world.sonar import build_sonar
 from world.world import World
@@ -60,7 +60,7 @@ def run_local(scenario, out_dir: str | Path, seed: int | None = None, iterations
                 if entry is not None:
                     rec.speculation(entry)
                 decisions[vid], moves[vid] = d, d.move
-                sensed[vid] = winner_properties(stim, d.winners, d.prob_scale)
+                sensed[vid] = winner_properties(stim, d.winners, d.prob_scale, scenario_area(scenario))
             states = world.step(moves)
             for vid, ag in agents.items():
                 ag.learn(states[vid])

@@ -33,8 +33,8 @@ import numpy as np
 
 from world.measures import mean_time_to_detection
 
-__all__ = ["Recorder", "first_iteration_below", "path_metrics", "winner_properties", "standard_json", "quantize_map",
-           "stop_reason", "VIEW_FILE"]
+__all__ = ["Recorder", "first_iteration_below", "path_metrics", "winner_properties", "scenario_area", "standard_json",
+           "quantize_map", "stop_reason", "VIEW_FILE"]
 
 #: the per-iteration map record of a run folder (``orgsearch view DIR``)
 VIEW_FILE = "view.npz"
@@ -75,18 +75,32 @@ def path_metrics(positions: list, headings: list) -> tuple[float, float]:
     return length, float(turns.mean()) if turns.size else 0.0
 
 
-def winner_properties(stim, winners, prob_scale: float = 1.0) -> list[dict]:
+def winner_properties(stim, winners, prob_scale: float = 1.0, area=None) -> list[dict]:
     """What the vessel sensed of each winning stimulus (flat cell indices ``winners``):
-    the condition values its rules fired on."""
+    the condition values its rules fired on; with ``area`` (x0, y0, x1, y1) also EDGE,
+    the cell's distance from the nearest edge of the area."""
+    from org_agent.sensing import edge_distance
+
     winners = np.asarray(winners, dtype=np.int64)
     if winners.size == 0 or stim.n == 0:
         return []
     k = np.searchsorted(stim.idx, winners)
-    return [{"cell": int(stim.idx[j]), "pos": [round(float(v), 3) for v in stim.pos[j]],
-             "prob": round(float(stim.prob[j]), 6),
-             "prob_sensed": round(min(float(stim.prob[j]) * prob_scale, 1.0), 6), "dist": round(float(stim.dist[j]), 3),
-             "dtheta": round(float(stim.dtheta[j]), 4), "se": round(float(stim.se[j]), 4),
-             "last_iter": int(stim.last_iter[j]), "rxss": bool(stim.rxss[j])} for j in k]
+    edge = edge_distance(stim.pos[k], area) if area is not None else None
+    out = [{"cell": int(stim.idx[j]), "pos": [round(float(v), 3) for v in stim.pos[j]],
+            "prob": round(float(stim.prob[j]), 6),
+            "prob_sensed": round(min(float(stim.prob[j]) * prob_scale, 1.0), 6), "dist": round(float(stim.dist[j]), 3),
+            "dtheta": round(float(stim.dtheta[j]), 4), "se": round(float(stim.se[j]), 4),
+            "last_iter": int(stim.last_iter[j]), "rxss": bool(stim.rxss[j])} for j in k]
+    if edge is not None:
+        for s, e in zip(out, edge):
+            s["edge"] = round(float(e), 3)
+    return out
+
+
+def scenario_area(scenario) -> tuple[float, float, float, float]:
+    """(0, 0, X, Y): the area EDGE is measured from (the grid's extent)."""
+    sx, sy, _ = scenario.grid.size_m
+    return 0.0, 0.0, float(sx), float(sy)
 
 
 def _json_default(o):
