@@ -109,18 +109,22 @@ class WorldSnapshot:
         """What a speculation alternate of any of ``vessels`` replays the world from
         (:meth:`World.speculation_snapshot`), taken from this snapshot (not copied)."""
         keep = set(vessels)
-        if self.last_ping_global is not None:
-            lpg = self.last_ping_global
-        elif self.last_ping:
-            lp = list(self.last_ping.values())
-            lpg = lp[0].copy()
-            for a in lp[1:]:
-                np.maximum(lpg, a, out=lpg)
-        else:
-            raise ValueError("a snapshot without any vessel's last pings")
         own = lambda d: {k: v for k, v in d.items() if k in keep}  # noqa: E731
         return WorldSnapshot(self.iteration, self.p_global, own(self.p_view), own(self.last_ping), self.sensed,
-                             dict(self.vessels), list(self.active), None, None, lpg)
+                             dict(self.vessels), list(self.active), None, None, self.fleet_last_ping())
+
+    def fleet_last_ping(self) -> np.ndarray:
+        """The last ping over the fleet: ``last_ping_global`` itself when carried, else the
+        elementwise max of every vessel's (a new array, one vessel at a time)."""
+        if self.last_ping_global is not None:
+            return self.last_ping_global
+        lp = list(self.last_ping.values())
+        if not lp:
+            raise ValueError("a snapshot without any vessel's last pings")
+        out = lp[0].copy()
+        for a in lp[1:]:
+            np.maximum(out, a, out=out)
+        return out
 
 
 def default_starts(scenario: Scenario) -> list[tuple[tuple[float, float, float], float]]:
@@ -328,15 +332,7 @@ class World:
         self.p_global = snap.p_global
         self.p_view = dict(snap.p_view)
         self.last_ping = dict(snap.last_ping)
-        if snap.last_ping_global is not None:
-            self.last_ping_global = snap.last_ping_global
-        else:
-            lp = list(snap.last_ping.values())
-            if not lp:
-                raise ValueError("a snapshot without any vessel's last pings")
-            self.last_ping_global = lp[0].copy()  # the elementwise max over the vessels, one array at a time
-            for a in lp[1:]:
-                np.maximum(self.last_ping_global, a, out=self.last_ping_global)
+        self.last_ping_global = snap.fleet_last_ping()
         self.sensed = snap.sensed
         # a snapshot without the measures (older checkpoints) restarts them from "no ping"
         self.miss = snap.miss if snap.miss is not None else np.ones(self.grid.n)

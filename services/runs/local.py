@@ -50,6 +50,7 @@ def run_local(scenario, out_dir: str | Path, seed: int | None = None, iterations
     rec = Recorder(scenario, world, out_dir, planner="org", sharing=sharing)
     recorded = {vid: 0 for vid in agents}
     bar = iteration_bar(scenario.run.iterations, f"{scenario.name} x{len(agents)}", progress)
+    area = scenario_area(scenario)  # what each winner's EDGE is measured from
     try:
         while rec.stop_reason() is None:  # the horizon, or run.until_p / run.until_iteration
             decisions, moves, sensed = {}, {}, {}
@@ -60,7 +61,7 @@ def run_local(scenario, out_dir: str | Path, seed: int | None = None, iterations
                 if entry is not None:
                     rec.speculation(entry)
                 decisions[vid], moves[vid] = d, d.move
-                sensed[vid] = winner_properties(stim, d.winners, d.prob_scale, scenario_area(scenario))
+                sensed[vid] = winner_properties(stim, d.winners, d.prob_scale, area)
             states = world.step(moves)
             for vid, ag in agents.items():
                 ag.learn(states[vid])
