@@ -1,12 +1,21 @@
 """The fast REACT / LEARN path (cached per-row plans, fused row-blocked Eq. 2 + Eq. 3,
 sensed batches without the full matrices) against the reference functions
 ``fuzzy.membership`` / ``fuzzy.reaction`` on arrays stacked by hand from the row's
-clusters, bit for bit; and the caches against learning between two decisions."""
+clusters, bit for bit; and the caches against learning between two decisions.
+
+The reference runs its whole-batch products on one BLAS thread. With more threads
+OpenBLAS splits a large product's rows between them, and where a split falls depends on
+the machine (its cores and kernel), so a row may go through another micro-kernel and
+round differently: the multi-threaded reference is not one set of bits. The fast path
+keeps every product on one thread by its block sizes (fuzzy.block_size), so its bits are
+the one-thread reference's on any machine (on a 2-core AMD EPYC the 3,077-row product
+of test_react_bit_identical_with_many_rules differs in the last bit when threaded)."""
 
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from threadpoolctl import threadpool_limits
 
 from org_agent import fuzzy
 from org_agent.factory import make_org
@@ -80,12 +89,19 @@ def _by_hand(row):
     return cv, ca, types, ev, ea
 
 
+def _membership_1t(*args):
+    """fuzzy.membership with its products on one BLAS thread (the module's docstring)."""
+    with threadpool_limits(limits=1, user_api="blas"):
+        return membership(*args)
+
+
 def _reference_react(core, batch):
     row = core.row_for(batch.type)
     cv, ca, types, ev, ea = _by_hand(row)
     sel = np.flatnonzero(ea.any(axis=1))
-    m = membership(core.space, batch.values, batch.active, batch.type, cv[sel], ca[sel], types[sel])
-    cols, values, valid = reaction(core.space, m, ev[sel], ea[sel])
+    m = _membership_1t(core.space, batch.values, batch.active, batch.type, cv[sel], ca[sel], types[sel])
+    with threadpool_limits(limits=1, user_api="blas"):
+        cols, values, valid = reaction(core.space, m, ev[sel], ea[sel])
     indicator = m.max(axis=1) if m.shape[1] else np.zeros(batch.n)
     return cols, values, valid, indicator, m, [row.ids[j] for j in sel]
 
@@ -151,14 +167,14 @@ def test_memberships_bit_identical_to_reference():
     for mo in [_random_rule(space, rng) for _ in range(5)] + [row.items[0], row.items[3]]:
         batch = mo.condition.as_batch()
         m, sel = core.memberships(batch, row, effect_only=False)
-        ref = membership(space, batch.values, batch.active, batch.type, cv, ca, types)
+        ref = _membership_1t(space, batch.values, batch.active, batch.type, cv, ca, types)
         assert np.array_equal(sel, np.arange(len(row))) and m.tobytes() == ref.tobytes()
     # many-row batches through memberships() too, one group or two
     for S, rx in ((3000, False), (fuzzy.BLOCK + 1, True), (40, True)):
         stim = _stimuli(space, rng, S, rxss=rx, out_of_range=True)
         b = stimulus_batch(stim)
         m, _ = core.memberships(b, row, effect_only=False)
-        assert m.tobytes() == membership(space, b.values, b.active, b.type, cv, ca, types).tobytes()
+        assert m.tobytes() == _membership_1t(space, b.values, b.active, b.type, cv, ca, types).tobytes()
 
 
 def test_react_cache_follows_learning():

@@ -1,13 +1,16 @@
-"""The claims of a shared map (World._claimed) with each vessel's predicted next ping
-computed once per state and kept, and vessels out of reach skipped: bit for bit the
-straightforward computation (every other vessel's filter_move + ping_pd + bisection,
-every time), over steps with moves, restores and a fleet on a scaled area (issue 11)."""
+"""The claims of a shared map (World._claimed): each vessel's predicted next ping
+computed once per state and kept, the fleet's pings summed by cell once per fleet state
+(world.claims, odds form). Against the straightforward computation (every other vessel's
+filter_move + ping_pd + bisection and the Appendix B update one after the other, every
+time): equal to rounding (1e-12), and bit for bit on every cell no other ping reaches,
+over steps with moves, restores and a fleet on a scaled area (issue 11)."""
 
 import numpy as np
 import pytest
 
 from services.bench.system import scaled_scenario
 from world.bayes import bayes_no_detection
+from world.claims import FleetPings
 from world.physics import Move, coast, filter_move
 from world.world import World
 
@@ -30,16 +33,18 @@ def _claimed_straight(w: World, vid: str, idx: np.ndarray, prob: np.ndarray) -> 
     return out
 
 
+def _check(w: World, vid: str, stim) -> int:
+    before = w.p_global[stim.idx]
+    expect = _claimed_straight(w, vid, stim.idx, before.copy())
+    assert stim.prob.dtype == expect.dtype
+    np.testing.assert_allclose(stim.prob, expect, rtol=1e-12, atol=0)
+    untouched = expect == before  # the cells no other ping reaches (or leaves as they were)
+    assert stim.prob[untouched].tobytes() == before[untouched].tobytes()  # exactly, signs of zeros too
+    return int((~untouched).sum())
+
+
 def _check_all(w: World) -> int:
-    touched = 0
-    for vid in w.vessel_ids:
-        stim = w.sense(vid)
-        expect = _claimed_straight(w, vid, stim.idx, w.p_global[stim.idx].copy())
-        assert stim.prob.dtype == expect.dtype
-        np.testing.assert_array_equal(stim.prob, expect)
-        assert stim.prob.tobytes() == expect.tobytes()  # bit for bit, signs of zeros too
-        touched += int((stim.prob != w.p_global[stim.idx]).sum())
-    return touched
+    return sum(_check(w, vid, w.sense(vid)) for vid in w.vessel_ids)
 
 
 def _moves(w: World, rng) -> dict:
@@ -75,9 +80,9 @@ def test_claims_equal_the_straightforward_computation(k):
     _check_all(w)
 
 
-def test_a_far_vessel_is_skipped_only_when_its_ping_reaches_nothing_sensed():
-    """64 vessels on 64 km: some pairs are out of reach of each other; with or without
-    the skip, the same map (the straightforward computation never skips)."""
+def test_a_fleet_with_vessels_out_of_each_others_reach():
+    """64 vessels on 64 km: some pairs are out of reach of each other, and what each
+    senses is still the straightforward computation's."""
     sc = scaled_scenario("paper-fig15", 64)
     w = World(sc, sharing="map")
     for _ in range(2):
@@ -89,10 +94,48 @@ def test_a_far_vessel_is_skipped_only_when_its_ping_reaches_nothing_sensed():
         far += sum(1 for o in w.vessel_ids if np.hypot(w.vessels[o].position[0] - me[0],
                                                        w.vessels[o].position[1] - me[1]) > reach + 2000)
     assert far > 0
-    for vid in w.vessel_ids[::9]:
-        stim = w.sense(vid)
-        expect = _claimed_straight(w, vid, stim.idx, w.p_global[stim.idx].copy())
-        assert stim.prob.tobytes() == expect.tobytes()
+    touched = sum(_check(w, vid, w.sense(vid)) for vid in w.vessel_ids[::9])
+    assert touched > 0
+
+
+def _bayes(p, pd, pfa):
+    return (1 - pd) * p / ((1 - pd) * p + (1 - pfa) * (1 - p))
+
+
+def test_fleet_pings_by_hand():
+    """Three pings, worked out with Appendix B one update after the other: a vessel's own
+    ping is left out, a cell only it reaches keeps its value exactly, the order of the
+    vessels does not matter, and a Pd of 1 clears a cell (P_ND 0)."""
+    pfa = 1e-5
+    pings = {"a": (np.array([2, 3, 5]), np.array([0.5, 0.9, 1.0])),
+             "b": (np.array([3, 5, 7]), np.array([0.2, 0.4, 0.6])),
+             "c": (np.array([5]), np.array([0.3]))}
+    idx = np.array([1, 2, 3, 5, 7, 9])
+    prob = np.array([0.5, 0.6, 0.7, 0.8, 0.4, 0.3])
+    fp = FleetPings(list(pings), list(pings.values()), pfa)
+    back = FleetPings(["c", "b", "a"], [pings[v] for v in "cba"], pfa)
+    # a senses b's and c's pings: cell 3 (b 0.2), 5 (b 0.4 then c 0.3), 7 (b 0.6)
+    want_a = prob.copy()
+    want_a[2] = _bayes(0.7, 0.2, pfa)
+    want_a[3] = _bayes(_bayes(0.8, 0.4, pfa), 0.3, pfa)
+    want_a[4] = _bayes(0.4, 0.6, pfa)
+    for f in (fp, back):
+        got = f.claimed("a", idx, prob)
+        np.testing.assert_allclose(got, want_a, rtol=1e-12, atol=0)
+        assert got[[0, 1, 5]].tobytes() == prob[[0, 1, 5]].tobytes()  # 2 is a's alone; 1 and 9 nobody's
+    # c senses a's and b's: cell 2 (a 0.5), 3 (a 0.9, b 0.2), 5 (a 1.0: cleared), 7 (b 0.6)
+    want_c = prob.copy()
+    want_c[1] = _bayes(0.6, 0.5, pfa)
+    want_c[2] = _bayes(_bayes(0.7, 0.9, pfa), 0.2, pfa)
+    want_c[3] = 0.0
+    want_c[4] = _bayes(0.4, 0.6, pfa)
+    np.testing.assert_allclose(fp.claimed("c", idx, prob), want_c, rtol=1e-12, atol=1e-300)
+    # a vessel without a ping of its own (not active) senses all three
+    want_z = want_c.copy()
+    want_z[3] = 0.0
+    np.testing.assert_allclose(fp.claimed("z", idx, prob), want_z, rtol=1e-12, atol=1e-300)
+    assert fp.claimed("a", idx[:0], prob[:0]).size == 0
+    assert prob.tolist() == [0.5, 0.6, 0.7, 0.8, 0.4, 0.3]  # the input is not written
 
 
 def test_pd_table_built_once_equals_a_fresh_one():

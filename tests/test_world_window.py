@@ -94,6 +94,17 @@ def _same(a, b):
     assert np.array_equal(a, b, equal_nan=a.dtype.kind == "f")
 
 
+def _same_claimed(got, want, base):
+    """The sensed P_ND against the reference's claims, updated one ping after the other:
+    the world sums the fleet's pings in odds form (world.claims), equal to rounding;
+    cells no other ping reaches are the map's own values, exactly."""
+    got, want, base = np.asarray(got), np.asarray(want), np.asarray(base)
+    assert got.dtype == want.dtype and got.shape == want.shape
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=0)
+    same = want == base
+    assert got[same].tobytes() == base[same].tobytes()
+
+
 def _check_state(world: World, st: VesselState, radii):
     for radius in radii:
         for inclusive in (True, False):
@@ -114,7 +125,7 @@ def _check_sense(world: World, vid: str):
     _same(stim.dtheta, dtheta)
     _same(stim.pos, world.positions[idx])
     _same(stim.se, world._se(world.vessels[vid], bearing, dist, dtheta, idx))
-    _same(stim.prob, ref_prob(world, vid, idx))
+    _same_claimed(stim.prob, ref_prob(world, vid, idx), world.view(vid)[idx])
     _same(stim.rxss, world.rxss[idx])
 
 
@@ -171,8 +182,9 @@ def test_big_grid_steps_equal_whole_grid_world():
     for it in range(6):
         for vid in a.vessel_ids:
             sa, sb = a.sense(vid), b.sense(vid)
-            for f in ("idx", "dist", "bearing", "dtheta", "se", "prob", "last_iter", "rxss", "others"):
+            for f in ("idx", "dist", "bearing", "dtheta", "se", "last_iter", "rxss", "others"):
                 _same(getattr(sa, f), getattr(sb, f))
+            _same_claimed(sa.prob, sb.prob, a.p_global[sa.idx])
         a.step(moves[it % 3])
         b.step(moves[it % 3])
         for f in ("p_global", "sensed", "miss", "pings", "last_ping_global"):
@@ -223,8 +235,9 @@ def test_small_grid_fleet_sense_sensed_and_steps(size, cell, depths, sharing):
         for vid in a.vessel_ids:
             _check_sense(a, vid)
             sa, sb = a.sense(vid), b.sense(vid)
-            for f in ("idx", "se", "prob", "last_iter", "others"):
+            for f in ("idx", "se", "last_iter", "others"):
                 _same(getattr(sa, f), getattr(sb, f))
+            _same_claimed(sa.prob, sb.prob, a.view(vid)[sa.idx])
         kept = a.sensed.copy()
         a.sensed[:] = False
         a._mark_sensed()

@@ -24,6 +24,7 @@ import numpy as np
 
 from schemas.scenario import Scenario
 from world.bayes import bayes_no_detection
+from world.claims import FleetPings
 from world.detection import PdModel, directional_gain
 from world.grid import Grid
 from world.measures import pos
@@ -185,6 +186,8 @@ class World:
         self.claims = scenario.sensing.claims
         #: vessel id -> (its state, its predicted next state, that ping's cells and Pd)
         self._pred: dict[str, tuple] = {}
+        #: (the active vessels in order, their states, world.claims.FleetPings of them)
+        self._fleet: tuple | None = None
         if reset:
             self.reset(scenario.run.seed)
         else:
@@ -245,30 +248,27 @@ class World:
     def _claimed(self, vid: str, idx: np.ndarray, prob: np.ndarray) -> np.ndarray:
         """``prob`` (of cells ``idx``) as the other vessels' next pings will leave it, each
         other vessel keeping its course (what sharing the map and the fleet's positions
-        tells a vessel; the world's own filter, Pd and Bayes update predict it)."""
-        # ``idx`` is ascending and so is every ping's cells: the cells of ``idx`` a ping
-        # reaches are found by bisection, without a grid-wide array
-        out = np.array(prob, dtype=float)
-        if idx.size == 0:
-            return out
-        me = self.vessels[vid].position
-        # a ping reaches cells whose column centre is within T_physical of the pinging
-        # vessel, ``idx`` those within T_virtual of this one: a vessel predicted farther
-        # than the sum (plus a cell's diagonal, for rounding) shares no cell with ``idx``
-        # and is skipped (its update would touch nothing); the bisection decides the rest
-        reach = self.t_physical + self.t_virtual + math.hypot(self.grid.cell_x, self.grid.cell_y)
-        for oid in sorted(self.active):
-            if oid == vid:
-                continue
-            nxt, cells, pd = self._predicted_ping(oid)
-            if math.hypot(nxt.position[0] - me[0], nxt.position[1] - me[1]) > reach:
-                continue
-            at = np.minimum(np.searchsorted(idx, cells), idx.size - 1)
-            known = idx[at] == cells
-            k = at[known]
-            if k.size:
-                out[k] = bayes_no_detection(out[k], pd[known], self.pfa)
-        return out
+        tells a vessel; the world's own filter, Pd and Bayes update predict it). The
+        fleet's pings are summed by cell once per state of the fleet, in odds form
+        (world.claims): each sensing vessel takes its cells' sums less its own ping."""
+        if all(v == vid for v in self.active):  # no other vessel (a speculation alternate)
+            return np.array(prob, dtype=float)
+        return self._fleet_pings().claimed(vid, idx, prob)
+
+    def _fleet_pings(self) -> FleetPings:
+        """Every active vessel's predicted next ping, summed by cell (world.claims): built
+        once per state of the fleet (the same for every vessel that senses in it; the key
+        holds the states themselves, so their identities cannot be reused) and kept."""
+        order = sorted(self.active)
+        key = [self.vessels[v] for v in order]
+        hit = self._fleet
+        if hit is not None and hit[0] == order and len(hit[1]) == len(key) \
+                and all(a is b for a, b in zip(hit[1], key)):
+            return hit[2]
+        pings = [self._predicted_ping(v)[1:] for v in order]
+        fp = FleetPings(order, pings, self.pfa)
+        self._fleet = (order, key, fp)
+        return fp
 
     def _predicted_ping(self, oid: str) -> tuple[VesselState, np.ndarray, np.ndarray]:
         """(the state vessel ``oid`` keeps its course to, the cells its ping from there
