@@ -189,8 +189,26 @@ def _fmt(v: np.ndarray) -> str:
     return ",".join(f"{x:.6g}" for x in v)
 
 
+#: rule texts by content: a rule base is written out every iteration (rulebase.jsonl, the
+#: learned message) and most of its rules have not changed since the last one
+_TEXTS: dict[tuple, str] = {}
+_TEXTS_MAX = 4096
+
+
 def rule_text(mo: MemoryObject) -> str:
     """A MemoryObject back in the rule language (numbers, not set names)."""
+    c, e = mo.condition, mo.effect
+    key = (c.type, c.values.tobytes(), c.active.tobytes(), None if e is None else (e.values.tobytes(),
+                                                                                   e.active.tobytes()))
+    text = _TEXTS.get(key)
+    if text is None:
+        if len(_TEXTS) >= _TEXTS_MAX:
+            del _TEXTS[next(iter(_TEXTS))]
+        _TEXTS[key] = text = _rule_text(mo)
+    return text
+
+
+def _rule_text(mo: MemoryObject) -> str:
     t = mo.condition.type
     head = ("internal" if t & INTERNAL else "external") + " " + ("longterm" if t & LONGTERM else "reactive") \
         + (" vessel" if t & VESSEL else "")

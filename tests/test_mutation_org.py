@@ -226,6 +226,27 @@ def test_rule_text_of_a_memory_without_effect():
     assert rule_text(MemoryObject(c, PropertyObject(IRT))) == "internal reactive: IF num_objects IS 8"
 
 
+def test_rule_text_follows_the_rule_as_it_changes(space):
+    """Rule texts are kept by content: a rule whose values, active properties or type
+    change in place (a merge) prints its new text, and printing it again gives the same."""
+    mo = parse_rule("IF prob IS 0.5 THEN ddist IS -1", space)
+    assert rule_text(mo) == "external reactive: IF prob IS 0.5 THEN ddist IS -1"
+    mo.condition.set(P.PROB, 0.75)
+    assert rule_text(mo) == "external reactive: IF prob IS 0.75 THEN ddist IS -1"
+    mo.effect.set(P.DDIST, -0.5)
+    assert rule_text(mo) == "external reactive: IF prob IS 0.75 THEN ddist IS -0.5"
+    mo.condition.set(P.DIST, 3000.0)
+    assert rule_text(mo) == "external reactive: IF prob IS 0.75 AND dist IS 3000 THEN ddist IS -0.5"
+    mo.condition.type = IRT
+    assert rule_text(mo) == "internal reactive: IF prob IS 0.75 AND dist IS 3000 THEN ddist IS -0.5"
+    mo.condition.set(P.DDIST, 0.0)
+    assert rule_text(MemoryObject(mo.condition, None)) == \
+        "internal reactive: IF prob IS 0.75 AND dist IS 3000 AND ddist IS 0"
+    assert rule_text(mo) == "internal reactive: IF prob IS 0.75 AND dist IS 3000 AND ddist IS 0 THEN ddist IS -0.5"
+    assert rule_text(parse_rule("IF prob IS 0.5 THEN ddist IS -1", space)) == \
+        "external reactive: IF prob IS 0.5 THEN ddist IS -1"
+
+
 def test_check_rules_names_the_field_and_index(space):
     sc = _scenario(longterm_rules=["IF prob IS large_pos THEN ddist IS large_neg", "IF prb IS 1 THEN ddist IS 1"])
     check_rules(_scenario(), space)  # the defaults parse
