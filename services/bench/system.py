@@ -189,7 +189,8 @@ def system_bench(iterations: int | None = None, fleet=(1, 3, 8), scenario: str =
             area = f"{sc.grid.size_m[0] / 1000:.0f} x {sc.grid.size_m[1] / 1000:.0f} km"
             results[k]["area_km"] = [sc.grid.size_m[0] / 1000, sc.grid.size_m[1] / 1000]
             out(f"{scenario} {k} vessel(s) on {area} in {len(agents)} agent process(es), {s['iterations']} iterations, "
-                f"speculation on: {t['per_iteration_s'] * 1e3:6.1f} ms/iteration over Zenoh, "
+                f"speculation {'on' if sc.speculation.enabled else 'off'}: "
+                f"{t['per_iteration_s'] * 1e3:6.1f} ms/iteration over Zenoh, "
                 f"messaging {t['messaging_share']:5.1%}, speculation {t['speculation_share']:5.1%}, "
                 f"run {t['wall_s']:5.1f} s, total with start-up {total:5.1f} s, t90 {s['t90']}, "
                 f"peak RSS {rss.total_mb:5.0f} MB over {rss.long_lived} long-lived processes "
