@@ -129,13 +129,57 @@ def test_fleet_pings_by_hand():
     want_c[2] = _bayes(_bayes(0.7, 0.9, pfa), 0.2, pfa)
     want_c[3] = 0.0
     want_c[4] = _bayes(0.4, 0.6, pfa)
-    np.testing.assert_allclose(fp.claimed("c", idx, prob), want_c, rtol=1e-12, atol=1e-300)
+    got_c = fp.claimed("c", idx, prob)
+    np.testing.assert_allclose(got_c, want_c, rtol=1e-12, atol=0)
+    assert got_c[3] == 0.0  # exactly
     # a vessel without a ping of its own (not active) senses all three
     want_z = want_c.copy()
-    want_z[3] = 0.0
-    np.testing.assert_allclose(fp.claimed("z", idx, prob), want_z, rtol=1e-12, atol=1e-300)
+    got_z = fp.claimed("z", idx, prob)
+    np.testing.assert_allclose(got_z, want_z, rtol=1e-12, atol=0)
+    assert got_z[3] == 0.0
     assert fp.claimed("a", idx[:0], prob[:0]).size == 0
     assert prob.tolist() == [0.5, 0.6, 0.7, 0.8, 0.4, 0.3]  # the input is not written
+    # b senses fewer cells than its ping reaches (7 lies beyond them): a's and c's pings only
+    few = np.array([2, 3, 5])
+    got_b = fp.claimed("b", few, prob[1:4])
+    np.testing.assert_allclose(got_b, [_bayes(0.6, 0.5, pfa), _bayes(0.7, 0.9, pfa), 0.0], rtol=1e-12, atol=0)
+    # b senses cells 2 and 3 only, its own 5 and 7 beyond them: a's pings on 2 and 3
+    np.testing.assert_allclose(fp.claimed("b", few[:2], prob[1:3]), [_bayes(0.6, 0.5, pfa), _bayes(0.7, 0.9, pfa)],
+                               rtol=1e-12, atol=0)
+    # a cell certain to hold a target (P_ND 1) stays 1 under pings with Pd < 1
+    assert fp.claimed("c", np.array([3, 7]), np.array([1.0, 1.0])).tolist() == [1.0, 1.0]
+
+
+def test_fleet_pings_strong_and_certain():
+    """200 pings of Pd 0.99 on one cell (odds x 1e-400, below the smallest double):
+    P_ND 1 stays 1 and 0.5 goes to 0, as update by update; two vessels' pings of Pd 1
+    on a cell clear it for each of them (the other's is left)."""
+    pfa = 1e-5
+    ids = [f"v{i}" for i in range(200)]
+    many = FleetPings(ids, [(np.array([0, 1]), np.array([0.99, 0.99]))] * 200, pfa)
+    p = np.array([1.0, 0.5])
+    for _ in range(199):
+        p = _bayes(p, 0.99, pfa)
+    got = many.claimed("v7", np.array([0, 1]), np.array([1.0, 0.5]))
+    assert got[0] == 1.0 and p[0] == 1.0
+    np.testing.assert_allclose(got[1], p[1], rtol=0, atol=1e-300)
+    two = FleetPings(["a", "b", "c"], [(np.array([5, 6]), np.array([1.0, 0.2])), (np.array([5]), np.array([1.0])),
+                                       (np.array([6]), np.array([0.5]))], pfa)
+    for vid in ("a", "b", "c", "z"):
+        assert two.claimed(vid, np.array([5]), np.array([0.4])).tolist() == [0.0]
+    np.testing.assert_allclose(two.claimed("b", np.array([6]), np.array([0.4])),
+                               [_bayes(_bayes(0.4, 0.2, pfa), 0.5, pfa)], rtol=1e-12)
+
+
+def test_fleet_pings_of_one_cell_and_of_none():
+    pfa = 1e-5
+    one = FleetPings(["a", "b"], [(np.array([4]), np.array([0.25])), (np.zeros(0, dtype=np.int64), np.zeros(0))],
+                     pfa)
+    got = one.claimed("b", np.array([3, 4, 6]), np.array([0.3, 0.6, 0.9]))
+    np.testing.assert_allclose(got, [0.3, _bayes(0.6, 0.25, pfa), 0.9], rtol=1e-12, atol=0)
+    assert one.claimed("a", np.array([4]), np.array([0.6])).tolist() == [0.6]  # its own ping
+    none = FleetPings(["a"], [(np.zeros(0, dtype=np.int64), np.zeros(0))], pfa)
+    assert none.claimed("b", np.array([1, 2]), np.array([0.2, 0.4])).tolist() == [0.2, 0.4]
 
 
 def test_pd_table_built_once_equals_a_fresh_one():
