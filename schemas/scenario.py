@@ -222,6 +222,8 @@ class SensingSpec(_Model):
     #: sharing map or map+rules: a vessel senses the map as the other vessels' next pings
     #: will leave it (their claims: each keeps its course one step), not only as it is now
     claims: bool = True
+    #: the claims hold each other vessel's next ``claims_steps`` pings (keeping its course)
+    claims_steps: int = Field(1, ge=1, le=50)
 
     @model_validator(mode="after")
     def _order(self):

@@ -68,3 +68,38 @@ def test_without_claims_or_sharing_the_map_is_sensed_as_it_is(sharing, claims):
     w = _two_vessels(sharing, claims)
     stim = w.sense("v0")
     np.testing.assert_array_equal(stim.prob, w.view("v0")[stim.idx])
+
+
+def test_claims_over_several_steps_hold_each_other_vessels_next_pings():
+    """``sensing.claims_steps`` 3: v0 senses v1's next three pings applied, v1 keeping its
+    course (the world's filter from each predicted state to the next), Appendix B update
+    by update, by hand; v0's own pings are left out, and a cell two of v1's pings reach
+    is updated twice."""
+    from world.physics import coast, filter_move
+
+    sc = with_vessels(load_scenario("paper-fig15"), 2).model_copy(deep=True)
+    sc.sensing.claims_steps = 3
+    w = World(sc, sharing="map")
+    for _ in range(3):
+        w.step({})
+    stim = w.sense("v0")
+    expect = w.p_global[stim.idx].copy()
+    pos = {int(c): k for k, c in enumerate(stim.idx)}
+    st, twice = w.vessels["v1"], 0
+    seen = set()
+    for _ in range(3):
+        st = filter_move(st, coast(st), w.step_m, w.inertia, w.grid.size, w.table.sonar_depths)
+        cells, pd = w.ping_pd(st)
+        for c, d in zip(cells, pd):
+            if int(c) in pos:
+                k = pos[int(c)]
+                q = expect[k]
+                expect[k] = (1 - d) * q / ((1 - d) * q + (1 - w.pfa) * (1 - q))
+                twice += int(c) in seen
+                seen.add(int(c))
+    assert twice > 0
+    np.testing.assert_allclose(stim.prob, expect, rtol=1e-12, atol=0)
+    one = World(with_vessels(load_scenario("paper-fig15"), 2), sharing="map")
+    for _ in range(3):
+        one.step({})
+    assert (stim.prob < one.sense("v0").prob - 1e-9).sum() >= 10  # three steps claim more than one

@@ -35,6 +35,19 @@ def _terms(pd: np.ndarray, lb: float) -> tuple[np.ndarray, np.ndarray]:
     return lr, certain
 
 
+def _by_cell(cells: np.ndarray, lr: np.ndarray, certain: np.ndarray):
+    """One vessel's terms summed by cell (a vessel's pings of several steps reach a cell
+    more than once): (distinct cells ascending, their sums, their certain counts)."""
+    if cells.size < 2 or bool((cells[1:] > cells[:-1]).all()):
+        return cells, lr, certain.astype(np.int64)
+    o = np.argsort(cells, kind="stable")
+    cs = cells[o]
+    first = np.ones(cs.size, dtype=bool)
+    first[1:] = cs[1:] != cs[:-1]
+    start = np.flatnonzero(first)
+    return cs[start], np.add.reduceat(lr[o], start), np.add.reduceat(certain.astype(np.int64)[o], start)
+
+
 class FleetPings:
     """Every active vessel's predicted ping (cells ascending, Pd): per distinct cell
     (``cells``, ascending) the sum of the pings' log likelihood ratios (``total``) and
@@ -44,7 +57,7 @@ class FleetPings:
     def __init__(self, order: list[str], pings: list[tuple[np.ndarray, np.ndarray]], pfa: float):
         self.slot = {vid: i for i, vid in enumerate(order)}
         lb = np.log1p(-pfa)
-        self.own = [(np.asarray(c), *_terms(p, lb)) for c, p in pings]
+        self.own = [_by_cell(np.asarray(c), *_terms(p, lb)) for c, p in pings]
         if not any(c.size for c, _ in pings):
             self.cells = np.zeros(0, dtype=np.int64)
             return

@@ -184,6 +184,8 @@ class World:
         self.vessel_ids = [v.id for v in scenario.vessels]
         #: shared modes: a vessel senses the map as the others' next pings will leave it
         self.claims = scenario.sensing.claims
+        #: how many of each other vessel's next pings its claims hold
+        self.claims_steps = scenario.sensing.claims_steps
         #: vessel id -> (its state, its predicted next state, that ping's cells and Pd)
         self._pred: dict[str, tuple] = {}
         #: (the active vessels in order, their states, world.claims.FleetPings of them)
@@ -283,6 +285,14 @@ class World:
             return hit[1], hit[2], hit[3]
         nxt = filter_move(st, coast(st), self.step_m, self.inertia, self.grid.size, self.table.sonar_depths)
         cells, pd = self.ping_pd(nxt)
+        if self.claims_steps > 1:  # the pings of the next steps too, still keeping its course
+            cs, ps, at = [cells], [pd], nxt
+            for _ in range(self.claims_steps - 1):
+                at = filter_move(at, coast(at), self.step_m, self.inertia, self.grid.size, self.table.sonar_depths)
+                c, q = self.ping_pd(at)
+                cs.append(c)
+                ps.append(q)
+            cells, pd = np.concatenate(cs), np.concatenate(ps)
         self._pred[oid] = (st, nxt, cells, pd)
         return nxt, cells, pd
 
