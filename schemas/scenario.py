@@ -220,7 +220,7 @@ class SensingSpec(_Model):
     t_physical_m: float = Field(3000.0, gt=0)
     t_virtual_m: float = Field(16000.0, gt=0)
     #: sharing map or map+rules: a vessel senses the map as the other vessels' next pings
-    #: will leave it (their claims: each keeps its course one step), not only as it is now
+    #: will leave it (their claims: each keeps its course), not only as it is now
     claims: bool = True
     #: the claims hold each other vessel's next ``claims_steps`` pings (keeping its course)
     claims_steps: int = Field(1, ge=1, le=50)

@@ -49,7 +49,7 @@ def _by_cell(cells: np.ndarray, lr: np.ndarray, certain: np.ndarray):
 
 
 class FleetPings:
-    """Every active vessel's predicted ping (cells ascending, Pd): per distinct cell
+    """Every active vessel's predicted ping(s) (cells, Pd): per distinct cell
     (``cells``, ascending) the sum of the pings' log likelihood ratios (``total``) and
     how many of them have Pd 1 (``certain``); each vessel's own cells and terms kept to
     be taken out again."""

@@ -258,7 +258,7 @@ class World:
         return self._fleet_pings().claimed(vid, idx, prob)
 
     def _fleet_pings(self) -> FleetPings:
-        """Every active vessel's predicted next ping, summed by cell (world.claims): built
+        """Every active vessel's predicted next ping(s), summed by cell (world.claims): built
         once per state of the fleet (the same for every vessel that senses in it; the key
         holds the states themselves, so their identities cannot be reused) and kept."""
         order = sorted(self.active)
@@ -274,8 +274,9 @@ class World:
 
     def _predicted_ping(self, oid: str) -> tuple[VesselState, np.ndarray, np.ndarray]:
         """(the state vessel ``oid`` keeps its course to, the cells its ping from there
-        reaches, their Pd): the same for every vessel that senses it in an iteration, so
-        computed once per state of ``oid`` and kept. The key is the state object itself
+        reaches, their Pd; with ``sensing.claims_steps`` N > 1 the cells and Pd of its
+        next N pings, one after the other): the same for every vessel that senses it in
+        an iteration, so computed once per state of ``oid`` and kept. The key is the state object itself
         (a frozen VesselState, held here so that its identity cannot be reused): a step or
         a restore that gives ``oid`` another state computes anew. The arrays are private:
         callers index them (copies) and never write into them."""
