@@ -1,10 +1,12 @@
 """``orgsearch bench --system``: the whole system over Zenoh (embedded router, world
 service, the agent processes, forked speculation workers) on paper-fig15 with 1, 3 and
 8 vessels (``--agents K``: K only). Prints per run the wall time per iteration and the
-shares spent in messaging and in speculation (the world's ``timing.json``: messaging is
-each answer round's wall time less the slowest agent's own work; speculation is the
-slowest agent's speculation time per iteration), the total including start-up, the
-number of agent processes (``--agent-processes N``, default: as many as cores) and the
+shares of it (the world's ``timing.json``): the world's own work (sensing, stepping,
+recording), the decisions (the slowest vessel's decision and learning in each round,
+less the slowest speculation),
+messaging (each answer round's wall time less that slowest vessel's work) and
+speculation (the slowest vessel's speculation time per iteration); the total including
+start-up, the number of agent processes (``--agent-processes N``, default: as many as cores) and the
 peak memory: the sum of the peak resident sets (``VmHWM`` of ``/proc/PID/status``) of
 the long-lived processes (the world, the agent processes and their children: the fork
 server and multiprocessing's resource tracker), sampled every 0.2 s while they run; and
@@ -191,6 +193,8 @@ def system_bench(iterations: int | None = None, fleet=(1, 3, 8), scenario: str =
             out(f"{scenario} {k} vessel(s) on {area} in {len(agents)} agent process(es), {s['iterations']} iterations, "
                 f"speculation {'on' if sc.speculation.enabled else 'off'}: "
                 f"{t['per_iteration_s'] * 1e3:6.1f} ms/iteration over Zenoh, "
+                f"world {_share(t, t.get('world_compute_s', 0.0))}, "
+                f"decisions {_share(t, t.get('agent_compute_s', 0.0) - t.get('speculation_s', 0.0))}, "
                 f"messaging {t['messaging_share']:5.1%}, speculation {t['speculation_share']:5.1%}, "
                 f"run {t['wall_s']:5.1f} s, total with start-up {total:5.1f} s, t90 {s['t90']}, "
                 f"peak RSS {rss.total_mb:5.0f} MB over {rss.long_lived} long-lived processes "
@@ -209,6 +213,12 @@ def system_bench(iterations: int | None = None, fleet=(1, 3, 8), scenario: str =
                     f"({cpu['cpu_s'] / cpu['alternates'] * 1e3:.1f} ms each): at least "
                     f"{cpu['cpu_s'] / max(1, os.cpu_count() or 1):.1f} s of the run on {os.cpu_count()} cores")
     return results
+
+
+def _share(timing: dict, seconds: float) -> str:
+    """``seconds`` (summed over the run's rounds) as a share of the run's wall time."""
+    wall = float(timing.get("wall_s") or 0.0)
+    return f"{max(0.0, float(seconds)) / wall:5.1%}" if wall > 0 else "    -"
 
 
 def alternates_cpu(spec_log: Path) -> dict:
