@@ -182,8 +182,7 @@ def system_bench(iterations: int | None = None, fleet=(1, 3, 8), scenario: str =
             t = json.loads((run_dir / "timing.json").read_text())
             agents = sorted(n for n in procs if n.startswith("agent-"))
             spec = speculation_traffic(run_dir / "logs")
-            due = sum(1 for i in range(1, s["iterations"]) if i % sc.speculation.interval == 0) \
-                if sc.speculation.enabled else 0
+            due = speculation_iterations(run_dir / "speculation.jsonl")
             results[k] = {"iterations": s["iterations"], "total_s": total, "agent_processes": len(agents),
                           "peak_rss_mb": rss.total_mb, "long_lived_processes": rss.long_lived,
                           "workers_seen": len(rss.workers), "worker_peak_rss_mb": max(rss.workers, default=0) / 1024,
@@ -213,6 +212,17 @@ def system_bench(iterations: int | None = None, fleet=(1, 3, 8), scenario: str =
                     f"({cpu['cpu_s'] / cpu['alternates'] * 1e3:.1f} ms each): at least "
                     f"{cpu['cpu_s'] / max(1, os.cpu_count() or 1):.1f} s of the run on {os.cpu_count()} cores")
     return results
+
+
+def speculation_iterations(spec_log: Path) -> int:
+    """How many iterations some vessel speculated in (speculation.jsonl)."""
+    if not spec_log.exists():
+        return 0
+    its = set()
+    for line in spec_log.read_text().splitlines():
+        if line.strip():
+            its.add(int(json.loads(line)["iteration"]))
+    return len(its)
 
 
 def _share(timing: dict, seconds: float) -> str:
