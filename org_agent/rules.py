@@ -203,7 +203,7 @@ def rule_text(mo: MemoryObject) -> str:
     text = _TEXTS.get(key)
     if text is None:
         if len(_TEXTS) >= _TEXTS_MAX:
-            del _TEXTS[next(iter(_TEXTS))]
+            _TEXTS.clear()  # refills within an iteration; no order to keep, safe from any thread
         _TEXTS[key] = text = _rule_text(mo)
     return text
 
