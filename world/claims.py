@@ -35,17 +35,23 @@ def _terms(pd: np.ndarray, lb: float) -> tuple[np.ndarray, np.ndarray]:
     return lr, certain
 
 
-def _by_cell(cells: np.ndarray, lr: np.ndarray, certain: np.ndarray):
-    """One vessel's terms summed by cell (a vessel's pings of several steps reach a cell
-    more than once): (distinct cells ascending, their sums, their certain counts)."""
-    if cells.size < 2 or bool((cells[1:] > cells[:-1]).all()):
-        return cells, lr, certain.astype(np.int64)
+def _sum_by_cell(cells: np.ndarray, *terms: np.ndarray):
+    """(the distinct cells ascending, each of ``terms`` summed over each cell's entries)."""
     o = np.argsort(cells, kind="stable")
     cs = cells[o]
     first = np.ones(cs.size, dtype=bool)
     first[1:] = cs[1:] != cs[:-1]
     start = np.flatnonzero(first)
-    return cs[start], np.add.reduceat(lr[o], start), np.add.reduceat(certain.astype(np.int64)[o], start)
+    return (cs[start], *(np.add.reduceat(t[o], start) for t in terms))
+
+
+def _by_cell(cells: np.ndarray, lr: np.ndarray, certain: np.ndarray):
+    """One vessel's terms summed by cell (a vessel's pings of several steps reach a cell
+    more than once): (distinct cells ascending, their sums, their certain counts)."""
+    certain = certain.astype(np.int64)
+    if cells.size < 2 or bool((cells[1:] > cells[:-1]).all()):
+        return cells, lr, certain
+    return _sum_by_cell(cells, lr, certain)
 
 
 class FleetPings:
@@ -61,15 +67,7 @@ class FleetPings:
         if not any(c.size for c, _ in pings):
             self.cells = np.zeros(0, dtype=np.int64)
             return
-        cells = np.concatenate([c for c, _, _ in self.own])
-        o = np.argsort(cells, kind="stable")
-        cs = cells[o]
-        first = np.ones(cs.size, dtype=bool)
-        first[1:] = cs[1:] != cs[:-1]
-        start = np.flatnonzero(first)
-        self.cells = cs[start]
-        self.total = np.add.reduceat(np.concatenate([t for _, t, _ in self.own])[o], start)
-        self.certain = np.add.reduceat(np.concatenate([z for _, _, z in self.own]).astype(np.int64)[o], start)
+        self.cells, self.total, self.certain = _sum_by_cell(*(np.concatenate(col) for col in zip(*self.own)))
 
     def claimed(self, vid: str, idx: np.ndarray, prob: np.ndarray) -> np.ndarray:
         """``prob`` of the ascending cells ``idx`` after every other vessel's ping (a new

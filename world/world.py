@@ -186,7 +186,7 @@ class World:
         self.claims = scenario.sensing.claims
         #: how many of each other vessel's next pings its claims hold
         self.claims_steps = scenario.sensing.claims_steps
-        #: vessel id -> (its state, its predicted next state, that ping's cells and Pd)
+        #: vessel id -> (its state, the cells and Pd of its predicted next pings)
         self._pred: dict[str, tuple] = {}
         #: (the active vessels in order, their states, world.claims.FleetPings of them)
         self._fleet: tuple | None = None
@@ -267,35 +267,32 @@ class World:
         if hit is not None and hit[0] == order and len(hit[1]) == len(key) \
                 and all(a is b for a, b in zip(hit[1], key)):
             return hit[2]
-        pings = [self._predicted_ping(v)[1:] for v in order]
+        pings = [self._predicted_pings(v) for v in order]
         fp = FleetPings(order, pings, self.pfa)
         self._fleet = (order, key, fp)
         return fp
 
-    def _predicted_ping(self, oid: str) -> tuple[VesselState, np.ndarray, np.ndarray]:
-        """(the state vessel ``oid`` keeps its course to, the cells its ping from there
-        reaches, their Pd; with ``sensing.claims_steps`` N > 1 the cells and Pd of its
-        next N pings, one after the other): the same for every vessel that senses it in
-        an iteration, so computed once per state of ``oid`` and kept. The key is the state object itself
-        (a frozen VesselState, held here so that its identity cannot be reused): a step or
-        a restore that gives ``oid`` another state computes anew. The arrays are private:
-        callers index them (copies) and never write into them."""
+    def _predicted_pings(self, oid: str) -> tuple[np.ndarray, np.ndarray]:
+        """(the cells the next ``sensing.claims_steps`` pings of vessel ``oid`` reach, their
+        Pd), ``oid`` keeping its course (the world's filter from each predicted state to
+        the next): the same for every vessel that senses it in an iteration, so computed
+        once per state of ``oid`` and kept. The key is the state object itself (a frozen
+        VesselState, held here so that its identity cannot be reused): a step or a restore
+        that gives ``oid`` another state computes anew. The arrays are private: callers
+        index them (copies) and never write into them."""
         st = self.vessels[oid]
         hit = self._pred.get(oid)
         if hit is not None and hit[0] is st:
-            return hit[1], hit[2], hit[3]
-        nxt = filter_move(st, coast(st), self.step_m, self.inertia, self.grid.size, self.table.sonar_depths)
-        cells, pd = self.ping_pd(nxt)
-        if self.claims_steps > 1:  # the pings of the next steps too, still keeping its course
-            cs, ps, at = [cells], [pd], nxt
-            for _ in range(self.claims_steps - 1):
-                at = filter_move(at, coast(at), self.step_m, self.inertia, self.grid.size, self.table.sonar_depths)
-                c, q = self.ping_pd(at)
-                cs.append(c)
-                ps.append(q)
-            cells, pd = np.concatenate(cs), np.concatenate(ps)
-        self._pred[oid] = (st, nxt, cells, pd)
-        return nxt, cells, pd
+            return hit[1], hit[2]
+        cs, ps, at = [], [], st
+        for _ in range(self.claims_steps):
+            at = filter_move(at, coast(at), self.step_m, self.inertia, self.grid.size, self.table.sonar_depths)
+            c, q = self.ping_pd(at)
+            cs.append(c)
+            ps.append(q)
+        cells, pd = (cs[0], ps[0]) if len(cs) == 1 else (np.concatenate(cs), np.concatenate(ps))
+        self._pred[oid] = (st, cells, pd)
+        return cells, pd
 
     def step(self, moves: dict[str, Move]) -> dict[str, VesselState]:
         """Apply the moves (filtered), then the pings; advance the clock by one."""

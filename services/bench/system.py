@@ -3,11 +3,10 @@ service, the agent processes, forked speculation workers) on paper-fig15 with 1,
 8 vessels (``--agents K``: K only). Prints per run the wall time per iteration and the
 shares of it (the world's ``timing.json``): the world's own work (sensing, stepping,
 recording), the decisions (the slowest vessel's decision and learning in each round,
-less the slowest speculation),
-messaging (each answer round's wall time less that slowest vessel's work) and
-speculation (the slowest vessel's speculation time per iteration); the total including
-start-up, the number of agent processes (``--agent-processes N``, default: as many as cores) and the
-peak memory: the sum of the peak resident sets (``VmHWM`` of ``/proc/PID/status``) of
+less the slowest speculation), messaging (each answer round's wall time less that
+slowest vessel's work) and speculation (the slowest vessel's speculation time per
+iteration); the total including start-up, the number of agent processes
+(``--agent-processes N``, default: as many as cores) and the peak memory: the sum of the peak resident sets (``VmHWM`` of ``/proc/PID/status``) of
 the long-lived processes (the world, the agent processes and their children: the fork
 server and multiprocessing's resource tracker), sampled every 0.2 s while they run; and
 apart, the speculation workers (the fork servers' children, a few tens of ms each): how
@@ -218,11 +217,7 @@ def speculation_iterations(spec_log: Path) -> int:
     """How many iterations some vessel speculated in (speculation.jsonl)."""
     if not spec_log.exists():
         return 0
-    its = set()
-    for line in spec_log.read_text().splitlines():
-        if line.strip():
-            its.add(int(json.loads(line)["iteration"]))
-    return len(its)
+    return len({int(json.loads(line)["iteration"]) for line in spec_log.read_text().splitlines() if line.strip()})
 
 
 def _share(timing: dict, seconds: float) -> str:
