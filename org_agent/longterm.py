@@ -74,8 +74,10 @@ def reach_waypoints(core: Core, org_xy, radius_m: float) -> list[int]:
     return out
 
 
-def longterm_reaction(core: Core, space: PropertySpace, org_xy, internal_map: np.ndarray, min_m: float):
-    """(velocity (2,) or None, number of attracting goals, [(cluster id, m)])."""
+def longterm_reaction(core: Core, space: PropertySpace, org_xy, internal_map: np.ndarray, min_m: float,
+                      rules: Core | None = None):
+    """(velocity (2,) or None, number of attracting goals, [(cluster id, m)]): the goals
+    remembered in ``core`` react to its long-term rules, or to those of ``rules``."""
     row = core.rows["lt"]
     wp = current_waypoint(core)
     if wp is not None:  # a human pattern is being followed: its current waypoint alone
@@ -98,7 +100,7 @@ def longterm_reaction(core: Core, space: PropertySpace, org_xy, internal_map: np
     else:
         batch = StimulusBatch(GOAL_TYPE, np.stack([row.items[j].condition.active for j in goals]),
                               np.stack([row.items[j].condition.values for j in goals]))
-    r = core.react(batch)
+    r = (core if rules is None else rules).react(batch)
     ddist, ok = r.effect(P.DDIST)
     keep = ok & (r.indicator >= min_m) & (r.indicator > 0)
     trace = [(row.ids[goals[k]], float(r.indicator[k])) for k in np.flatnonzero(keep)]

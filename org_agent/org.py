@@ -96,6 +96,16 @@ class Org:
             self.core.learn(mo, 0)
         for xyz in o.static_goals:
             self.core.learn(static_goal(xyz), 0)
+        # the idle ORG's long-term rules, in a memory of their own (they react to the
+        # goals remembered in self.core's long-term row)
+        self.idle_core = None
+        if o.idle_longterm_rules:
+            self.idle_core = Core(space, 1, len(o.idle_longterm_rules), o.expansion_threshold, o.expansion_decay,
+                                  o.variant)
+            for text in o.idle_longterm_rules:
+                mo = parse_rule(text, space, EXTERNAL | LONGTERM, origin="rule")
+                mo.protected = True
+                self.idle_core.learn(mo, 0)
         self.num_objects = o.num_objects
         self.prob: float | None = None
         self.dprob = 0.0
@@ -166,9 +176,11 @@ class Org:
                 self.core.learn(goal_from_stimulus(batch, int(best), int(stim.idx[best])), self.iteration)
         reach_waypoints(self.core, org_xy, self.spec.waypoint_radius_m)
         following = current_waypoint(self.core) is not None
+        idle = n_reacting < self.spec.min_rt_stimuli and not following
         v_lt, n_goals, lt_trace = longterm_reaction(self.core, space, org_xy, _ScaledMap(self.internal_map, scale),
-                                                    self.spec.lt_min_membership)
-        if (following or n_reacting < self.spec.min_rt_stimuli) and v_lt is not None:
+                                                    self.spec.lt_min_membership,
+                                                    self.idle_core if idle else None)
+        if (following or idle) and v_lt is not None:
             v = v_lt  # a human pattern being followed, or too little to react to
         elif v_rt is not None and v_lt is not None:
             v = (v_rt + v_lt) / 2.0
@@ -285,9 +297,13 @@ class Org:
         self.alternates_adopted = int(state["alternates_adopted"])
 
     def rule_base(self) -> list[dict]:
-        """Every cluster as rule text, with its origin and merge count."""
+        """Every cluster as rule text, with its origin and merge count; the idle ORG's
+        long-term rules as row ``lt-idle``."""
         out = []
-        for name, row in self.core.rows.items():
+        rows = list(self.core.rows.items())
+        if self.idle_core is not None:
+            rows.append(("lt-idle", self.idle_core.rows["lt"]))
+        for name, row in rows:
             for slot, (cid, mo) in enumerate(zip(row.ids, row.items)):
                 out.append({"row": name, "slot": slot, "cluster": cid, "origin": mo.origin,
                             "merge_count": mo.merge_count, "last_iter": mo.last_iter, "protected": mo.protected,

@@ -280,6 +280,12 @@ class OrgSpec(_Model):
     #: SEED_LONGTERM_RULE)
     instincts: list[str] = ["instinct4", "edge"]
     longterm_rules: list[str] = [LONGTERM_RULE]
+    #: long-term rules for an idle ORG: while fewer than ``min_rt_stimuli`` stimuli fire at
+    #: ``min_firing`` or more (no desirable stimulus in range), the remembered goals react
+    #: to these rules instead of ``longterm_rules`` (the seed, VI.C.1: the long-term list
+    #: "keeps the ORG reacting ... when no desirable stimulus is within sensor range");
+    #: empty: the same rules always
+    idle_longterm_rules: list[str] = []
     #: static long-term goals: a human-defined pattern of waypoints (x, y, z), followed in
     #: order through the long-term rules; each is reached when the vessel passes within
     #: ``waypoint_radius_m``, then the next attracts; after the last the ORG reacts again.
