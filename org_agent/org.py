@@ -116,6 +116,7 @@ class Org:
         self.speculations = 0
         self.alternates_adopted = 0
         self.shared_ids: list[int] = []  # rules already offered to other vessels (map+rules)
+        self.fresh_goals: list = []  # new dynamic goals not yet offered (share_goals)
 
     # -- one iteration -----------------------------------------------------------------
     def state_object(self, vessel: VesselState) -> PropertyObject:
@@ -131,6 +132,7 @@ class Org:
         """React to what the vessel senses and return the intended move."""
         vessel: VesselState = stim.vessel
         self.iteration = stim.iteration
+        self.fresh_goals = []  # offered in the iteration they are found, or not at all
         org_xy = np.asarray(vessel.position[:2], dtype=float)
         self.v_prev = np.asarray(vessel.velocity[:2], dtype=float)
         space = self.space
@@ -173,7 +175,10 @@ class Org:
             far = np.where(stim.dist > space.t_physical, indicator, 0.0)
             best = int(np.argmax(far))
             if far[best] > 0:
-                self.core.learn(goal_from_stimulus(batch, int(best), int(stim.idx[best])), self.iteration)
+                goal = goal_from_stimulus(batch, int(best), int(stim.idx[best]))
+                ev = self.core.learn(goal, self.iteration)
+                if self.spec.share_goals and ev.get("event") in ("created", "replaced"):
+                    self.fresh_goals.append(goal)  # offered to the fleet with the fresh rules
         reach_waypoints(self.core, org_xy, self.spec.waypoint_radius_m)
         following = current_waypoint(self.core) is not None
         idle = n_reacting < self.spec.min_rt_stimuli and not following
@@ -251,6 +256,8 @@ class Org:
                     and cid not in self.shared_ids:
                 self.shared_ids.append(cid)
                 out.append(_mo_to_state(mo))
+        out.extend(_mo_to_state(g) for g in self.fresh_goals)
+        self.fresh_goals = []
         return out
 
     def learn_shared(self, rules: list[dict], sender: str, iteration: int) -> list[dict]:

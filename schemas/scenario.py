@@ -286,6 +286,9 @@ class OrgSpec(_Model):
     #: "keeps the ORG reacting ... when no desirable stimulus is within sensor range");
     #: empty: the same rules always
     idle_longterm_rules: list[str] = []
+    #: with ``map+rules``: each new dynamic long-term goal (VI.C.1) is offered to the other
+    #: vessels with the fresh rules, and they LEARN it into their long-term rows
+    share_goals: bool = False
     #: static long-term goals: a human-defined pattern of waypoints (x, y, z), followed in
     #: order through the long-term rules; each is reached when the vessel passes within
     #: ``waypoint_radius_m``, then the next attracts; after the last the ORG reacts again.

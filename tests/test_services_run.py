@@ -39,6 +39,27 @@ def test_launcher_run_matches_the_local_run(tmp_path, agents, sharing):
         assert '"origin":"shared"' in (tmp_path / "zenoh" / "rules.jsonl").read_text()
 
 
+def test_shared_goals_over_zenoh_match_the_local_run(tmp_path):
+    """``org.share_goals`` with ``map+rules``: the goals (memory objects without an
+    effect) pass the world's relay and its checks, each vessel LEARNs the others' into its
+    long-term row, and the run equals the in-process one byte for byte."""
+    from services.launcher import run_distributed
+    from services.runs.local import run_local
+
+    sc, _ = scenario_file(tmp_path, 3, 12)
+    sc.speculation.enabled = False
+    sc.org.share_goals = True
+    local = run_local(sc.model_copy(deep=True), tmp_path / "local", sharing="map+rules", plots=False)
+    dist = run_distributed(sc, tmp_path / "zenoh", sharing="map+rules", plots=False)
+    assert comparable(dist) == comparable(local)
+    for f in ("trajectory.jsonl", "decisions.jsonl", "rules.jsonl", "rulebase.json"):
+        assert (tmp_path / "zenoh" / f).read_text() == (tmp_path / "local" / f).read_text(), f
+    rows = [json.loads(x) for x in (tmp_path / "zenoh" / "rules.jsonl").read_text().splitlines()]
+    shared = [r for r in rows if r["origin"] == "shared"]
+    assert shared and all(r["row"] == "lt" for r in shared)  # goals, in the long-term rows
+    assert {r["vessel"] for r in shared} == {"v0", "v1", "v2"}
+
+
 def test_sigkill_of_an_agent_coasts_it_and_a_restart_rejoins(tmp_path):
     sc, f = scenario_file(tmp_path, 3, 30)
     out = tmp_path / "run"
