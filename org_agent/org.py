@@ -246,7 +246,8 @@ class Org:
     # -- sharing (map+rules) -----------------------------------------------------------
     def fresh_rules(self) -> list[dict]:
         """Rules for external stimuli this ORG found by speculation and has not shared
-        yet, in memory order; marks them shared. Constraint rules stay the vessel's own."""
+        yet, in memory order; marks them shared. Constraint rules stay the vessel's own.
+        With ``share_goals``, also the dynamic goals LEARN created in this iteration."""
         from org_agent.memory import _mo_to_state
 
         row = self.core.rows["rt"]

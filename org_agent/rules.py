@@ -229,6 +229,7 @@ def check_rules(scenario, space: PropertySpace, where: str | None = None) -> Non
     """Parse every rule of a scenario; a bad one raises RuleError naming its field (and
     ``where``, the file, if given)."""
     for field, default in (("instincts", EXTERNAL | REACTIVE), ("longterm_rules", EXTERNAL | LONGTERM),
+                           ("idle_longterm_rules", EXTERNAL | LONGTERM),
                            ("separation_rules", EXTERNAL | REACTIVE | VESSEL)):
         for i, text in enumerate(getattr(scenario.org, field)):
             try:

@@ -255,6 +255,9 @@ def test_check_rules_names_the_field_and_index(space):
     sc = _scenario(instincts=["instinct3", "IF prob IS 1 THEN ddist IS 9"])
     with pytest.raises(RuleError, match=re.escape("s.toml: org.instincts[1]: rule 'IF prob IS 1 THEN ddist IS 9'")):
         check_rules(sc, space, where="s.toml")
+    sc = _scenario(idle_longterm_rules=["IF prob IS large_pos THEN ddist IS -2"])
+    with pytest.raises(RuleError, match=re.escape("org.idle_longterm_rules[0]: rule 'IF prob IS large_pos THEN")):
+        check_rules(sc, space)
     sc = _scenario(separation_rules=["vessel: IF dist IS far THEN ddist IS 1"])
     with pytest.raises(RuleError, match=re.escape("org.separation_rules[0]: rule 'vessel: IF dist IS far")):
         check_rules(sc, space)
