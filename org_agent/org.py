@@ -62,6 +62,14 @@ class _ScaledMap:
         return self.map[i] * self.scale
 
 
+def _learn_rules(core: Core, texts, obj_type: int, origin: str) -> None:
+    """LEARN each rule text into ``core`` as a protected cluster, at iteration 0."""
+    for text in texts:
+        mo = parse_rule(text, core.space, obj_type, origin=origin)
+        mo.protected = True
+        core.learn(mo, 0)
+
+
 class Org:
     def __init__(self, scenario: Scenario, vessel_id: str, vessel_index: int, space: PropertySpace,
                  n_cells: int, seed: int | None = None):
@@ -82,18 +90,9 @@ class Org:
         separation = o.separation_rules if o.separation else []
         self.core = Core(space, o.max_rt_clusters + len(separation), o.max_lt_clusters + lt_extra,
                          o.expansion_threshold, o.expansion_decay, o.variant)
-        for text in o.instincts:
-            mo = parse_rule(text, space, EXTERNAL | REACTIVE, origin="instinct")
-            mo.protected = True
-            self.core.learn(mo, 0)
-        for text in separation:
-            mo = parse_rule(text, space, PEER_TYPE, origin="instinct")
-            mo.protected = True
-            self.core.learn(mo, 0)
-        for text in lt_rules:
-            mo = parse_rule(text, space, EXTERNAL | LONGTERM, origin="rule")
-            mo.protected = True
-            self.core.learn(mo, 0)
+        _learn_rules(self.core, o.instincts, EXTERNAL | REACTIVE, "instinct")
+        _learn_rules(self.core, separation, PEER_TYPE, "instinct")
+        _learn_rules(self.core, lt_rules, EXTERNAL | LONGTERM, "rule")
         for xyz in o.static_goals:
             self.core.learn(static_goal(xyz), 0)
         # the idle ORG's long-term rules, in a memory of their own (they react to the
@@ -102,10 +101,7 @@ class Org:
         if o.idle_longterm_rules:
             self.idle_core = Core(space, 1, len(o.idle_longterm_rules), o.expansion_threshold, o.expansion_decay,
                                   o.variant)
-            for text in o.idle_longterm_rules:
-                mo = parse_rule(text, space, EXTERNAL | LONGTERM, origin="rule")
-                mo.protected = True
-                self.idle_core.learn(mo, 0)
+            _learn_rules(self.idle_core, o.idle_longterm_rules, EXTERNAL | LONGTERM, "rule")
         self.num_objects = o.num_objects
         self.prob: float | None = None
         self.dprob = 0.0

@@ -1,18 +1,19 @@
 """``orgsearch bench --system``: the whole system over Zenoh (embedded router, world
-service, the agent processes, forked speculation workers) on paper-fig15 with 1, 3 and
-8 vessels (``--agents K``: K only). Prints per run the wall time per iteration and the
+service, the agent processes, forked speculation workers) on paper-fig15 with 1, 3 and 8
+vessels (``--agents K``: K only). Prints per run the wall time per iteration and the
 shares of it (the world's ``timing.json``): the world's own work (sensing, stepping,
 recording), the decisions (the slowest vessel's decision and learning in each round,
 less the slowest speculation), messaging (each answer round's wall time less that
 slowest vessel's work) and speculation (the slowest vessel's speculation time per
 iteration); the total including start-up, the number of agent processes
-(``--agent-processes N``, default: as many as cores) and the peak memory: the sum of the peak resident sets (``VmHWM`` of ``/proc/PID/status``) of
-the long-lived processes (the world, the agent processes and their children: the fork
-server and multiprocessing's resource tracker), sampled every 0.2 s while they run; and
-apart, the speculation workers (the fork servers' children, a few tens of ms each): how
-many were seen and the largest VmHWM of one (most of it pages shared with its fork
-server, so a sum over workers would count the same memory hundreds of times). The
-router lives in the bench's own process and is not counted.
+(``--agent-processes N``, default: as many as cores) and the peak memory: the sum of
+the peak resident sets (``VmHWM`` of ``/proc/PID/status``) of the long-lived processes (the
+world, the agent processes and their children: the fork server and multiprocessing's
+resource tracker), sampled every 0.2 s while they run; and apart, the speculation
+workers (the fork servers' children, a few tens of ms each): how many were seen and the
+largest VmHWM of one (most of it pages shared with its fork server, so a sum over
+workers would count the same memory hundreds of times). The router lives in the bench's
+own process and is not counted.
 
 What the speculation moves: the snapshot bytes the world sent per speculation
 iteration and the number of gets (the world's ``timing.json``), and from the agent
