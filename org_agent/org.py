@@ -167,8 +167,11 @@ class Org:
         # 2. long-term goals: the best-ranked stimulus beyond T_physical joins the list
         if self.spec.dynamic_lt_goals and stim.n:
             # the largest indicator beyond T_physical, the lowest index among equals (the
-            # indicator is >= 0, so 0 elsewhere leaves the choice as it is)
+            # indicator is >= 0, so 0 elsewhere leaves the choice as it is); a registered
+            # return is passed over with goals_skip_returns
             far = np.where(stim.dist > space.t_physical, indicator, 0.0)
+            if self.spec.goals_skip_returns:
+                far[np.asarray(stim.rxss, dtype=bool)] = 0.0
             best = int(np.argmax(far))
             if far[best] > 0:
                 goal = goal_from_stimulus(batch, int(best), int(stim.idx[best]))

@@ -257,6 +257,10 @@ class OrgSpec(_Model):
     learn_constraints: bool = True
     self_reflect: bool = True
     dynamic_lt_goals: bool = True
+    #: a stimulus with a registered return (RXSS: a false target, whose P_ND no ping can
+    #: reduce, SPEC section 2) does not become a dynamic long-term goal: such a goal is
+    #: never achieved, so it would never stop attracting (docs/notes-search.md section 20)
+    goals_skip_returns: bool = True
     #: a remembered goal attracts while its membership to a long-term rule is at least this
     lt_min_membership: float = Field(0.1, ge=0, le=1)
     #: a stimulus reacts (joins the ranking) only if a rule fires on it at least this strongly
