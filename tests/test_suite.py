@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 
 from schemas.scenario import LONGTERM_RULE, SEED_LONGTERM_RULE, OrgSpec
-from services.bench.suite import (Case, SuiteError, Variant, case_scenario, geomean, load_suite, run_suite,
-                                  summarise)
+from services.bench.suite import (Case, SuiteError, Variant, case_scenario, geomean, load_suite, moved_starts,
+                                  run_suite, summarise)
 from world.scenarios import load_scenario
 
 #: the shipped instincts (tests/test_designer_rules.py states them)
@@ -220,6 +220,9 @@ def test_the_held_out_suite_shares_no_case_with_the_shipped_one():
     ('org_defaults = ["org.nothing"]\n[[cases]]\nname = "a"\nscenario = "paper-fig15"\n', "org.nothing"),
     ('org_defaults = ["nowhere.instincts"]\n[[cases]]\nname = "a"\nscenario = "paper-fig15"\n', "nowhere"),
     ('org_defaults = "org.instincts"\n[[cases]]\nname = "a"\nscenario = "paper-fig15"\n', "org_defaults"),
+    ('starts = 6\n[[cases]]\nname = "a"\nscenario = "paper-fig15"\n', "starts must be an integer from 1 to 5"),
+    ('starts = 0\n[[cases]]\nname = "a"\nscenario = "paper-fig15"\n', "starts"),
+    ('[[cases]]\nname = "a"\nscenario = "paper-fig15"\nstarts = "two"\n', r"cases\[0\] \(a\): starts"),
 ])
 def test_a_broken_suite_names_the_file_and_the_entry(tmp_path, body, match):
     f = tmp_path / "broken.toml"
@@ -227,3 +230,66 @@ def test_a_broken_suite_names_the_file_and_the_entry(tmp_path, body, match):
     with pytest.raises(SuiteError, match=match) as e:
         load_suite(f)
     assert "broken.toml" in str(e.value)
+
+
+def test_moved_starts_move_every_vessel_one_metre_in_turn():
+    from schemas.scenario import Scenario
+    from world.world import default_starts
+
+    sc = Scenario.model_validate({
+        "grid": {"size_m": [8000.0, 8000.0, 195.0]},
+        "vessels": [{"id": "v0", "start_m": [1000.0, 1000.0, 0.0], "heading_deg": 45.0},
+                    {"id": "v1", "start_m": [0.0, 8000.0, 0.0], "heading_deg": 10.0},
+                    {"id": "v2"}]})  # no start: the fleet's default, moved like the others
+    d2, h2 = default_starts(sc)[2]
+    assert moved_starts(sc, 0) is sc
+    expect = {1: (1.0, 0.0), 2: (0.0, 1.0), 3: (-1.0, 0.0), 4: (0.0, -1.0)}
+    for k, (dx, dy) in expect.items():
+        m = moved_starts(sc, k)
+        assert m.vessels[0].start_m == (1000.0 + dx, 1000.0 + dy, 0.0) and m.vessels[0].heading_deg == 45.0
+        # on the area's corner (0, 8000): a move outside is held at the edge
+        assert m.vessels[1].start_m == (max(0.0 + dx, 0.0), min(8000.0 + dy, 8000.0), 0.0)
+        assert m.vessels[2].start_m == pytest.approx((d2[0] + dx, d2[1] + dy, d2[2]))
+        assert m.vessels[2].heading_deg == pytest.approx(h2)
+    assert sc.vessels[0].start_m == (1000.0, 1000.0, 0.0)  # the original is left as it was
+
+
+def test_paired_ratios_and_medians_over_seeds_and_starts_on_known_numbers():
+    from services.bench.suite import Suite
+
+    case = Case("A", scenario="paper-fig15", seeds=[0], starts=3)
+    variants = {"org": Variant("org", "org"), "x": Variant("x", "org", {"org.num_objects": 5}),
+                "lawnmower": Variant("lawnmower", "lawnmower")}
+    suite = Suite("known", "", [case], variants, [50])
+    cd = case.to_dict()
+    results = [{"kind": "bound", "case": cd, "bound": {"t90": 50}}]
+    for planner, ts in (("org", [100, 110, 120]), ("x", [90, 110, 132]), ("lawnmower", [80, 80, 100])):
+        for k, t in enumerate(ts):
+            results.append({"kind": "run", "case": cd, "planner": planner, "record": dict(_rec(0, t), start=k)})
+    res = summarise(suite, results)
+    c = res["cases"][0]
+    assert c["t90"] == {"org": 110, "x": 110, "lawnmower": 80} and c["starts"] == 3
+    # run by run: x/org = 0.9, 1.0, 1.1; lawnmower/org = 0.8, 80/110, 100/120
+    for name, ratios in (("x/org", [0.9, 1.0, 1.1]), ("lawnmower/org", [0.8, 80 / 110, 100 / 120])):
+        logs = [math.log(r) for r in ratios]
+        mean = sum(logs) / 3
+        sd = math.sqrt(sum((v - mean) ** 2 for v in logs) / 2)
+        pr = res["paired"][name]
+        assert pr["runs"] == 3 and pr["cases"] == 1
+        assert pr["geomean"] == pytest.approx(math.exp(mean)) and pr["se_log"] == pytest.approx(sd / math.sqrt(3))
+    assert res["paired"]["x/org"]["geomean"] == pytest.approx((0.9 * 1.0 * 1.1) ** (1 / 3))
+    assert "org/org" not in res["paired"]
+
+
+def test_a_tiny_suite_with_moved_starts_runs_each_start(tmp_path):
+    f = _tiny_suite(tmp_path)
+    f.write_text(f.read_text().replace("seeds = [0]", "seeds = [0, 1]\nstarts = 3"))
+    res = run_suite(load_suite(f), tmp_path / "out", jobs=2, progress=False, keep_runs=True)
+    assert res["job_count"] == 1 + 2 * 3 + 3  # the bound, the ORG per seed and start, the lawnmower per start
+    runs = res["cases"][0]["runs"]
+    assert sorted((r["seed"], r["start"]) for r in runs["org"]) == [(s, k) for s in (0, 1) for k in range(3)]
+    assert len(runs["lawnmower"]) == 6  # one run per start stands for both seeds
+    sc = json.loads((tmp_path / "out" / "runs" / "tiny" / "org-s1-m2" / "scenario.json").read_text())
+    assert sc["vessels"][0]["start_m"] == [1000.0, 1001.0, 0.0]
+    assert res["paired"]["lawnmower/org"]["runs"] == 6
+    assert "x starts" in (tmp_path / "out" / "suite.txt").read_text()

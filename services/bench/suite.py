@@ -33,6 +33,15 @@ Outputs in OUT (default ``bench-suite``): ``suite.json`` (printed by ``--json``)
 ``suite.txt`` (the tables as printed), ``suite.png`` (t90 and mean time to detection of
 every planner relative to the lawnmower, per case) and ``curves.json`` (mean P_ND and
 POS by iteration of every run, for plots).
+
+Moved starts (``starts = N`` in the file or a case, or ``--starts N``, 1-5). One run of a
+case is a single sample of a chaotic system: moving a start by a metre can move t90 by
+tens of per cent (docs/notes-search.md section 18). With N > 1 every (planner, seed) also
+runs with every vessel's start moved by 1 m east, north, west, then south (the first N of
+the unmoved start and those four, :data:`START_OFFSETS_M`), and the medians are over seeds
+x starts. ``paired`` then compares each planner with the ORG run by run (same case, seed
+and start): the geometric mean of the t90 ratios and the standard error of their mean
+log, so a difference between variants can be told from the spread.
 """
 
 from __future__ import annotations
@@ -57,6 +66,8 @@ __all__ = ["Suite", "Case", "Variant", "SuiteError", "load_suite", "default_suit
 RATIOS = ("org/lawnmower", "org/hedac", "org/greedy", "org/bound", "org/org-nospec", "org/org-nolearn",
           "hedac/lawnmower", "lawnmower/bound")
 BASELINES = ("lawnmower", "hedac", "greedy")
+#: the moved starts, in order: unmoved, then 1 m east, north, west, south (metres)
+START_OFFSETS_M = ((0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0))
 
 
 class SuiteError(ValueError):
@@ -95,10 +106,13 @@ class Case:
     #: scenario fields (dotted) that take the shipped defaults whatever the scenario file
     #: says, before ``overrides`` (the suite's ``org_defaults``)
     defaults: list = field(default_factory=list)
+    #: runs per (planner, seed): the unmoved start and then starts moved 1 m (START_OFFSETS_M)
+    starts: int = 1
 
     def to_dict(self) -> dict:
         return {k: getattr(self, k) for k in ("name", "scenario", "random_seed", "agents", "seeds", "sharing",
-                                              "planners", "overrides", "in_geomean", "base_dir", "defaults")}
+                                              "planners", "overrides", "in_geomean", "base_dir", "defaults",
+                                              "starts")}
 
 
 @dataclass
@@ -143,7 +157,8 @@ def load_suite(path=None) -> Suite:
         raise SuiteError(f"{where}: cannot read: {e}") from None
     except tomllib.TOMLDecodeError as e:
         raise SuiteError(f"{where}: not valid TOML: {e}") from None
-    known = {"description", "seeds", "planners", "marks", "variants", "cases", "comparisons", "org_defaults"}
+    known = {"description", "seeds", "planners", "marks", "variants", "cases", "comparisons", "org_defaults",
+             "starts"}
     extra = set(data) - known
     if extra:
         raise SuiteError(f"{where}: unknown top-level key(s) {sorted(extra)}; known: {sorted(known)}")
@@ -170,6 +185,7 @@ def load_suite(path=None) -> Suite:
     defaults = data.get("org_defaults", [])
     if not isinstance(defaults, list) or not all(isinstance(k, str) for k in defaults):
         raise SuiteError(f"{where}: org_defaults must be a list of dotted scenario fields, got {defaults!r}")
+    starts = _check_starts(data.get("starts", 1), where)
     marks = data.get("marks", [25, 50, 100])
     if not all(isinstance(m, int) and m >= 0 for m in marks):
         raise SuiteError(f"{where}: marks must be iteration numbers, got {marks!r}")
@@ -177,7 +193,7 @@ def load_suite(path=None) -> Suite:
     for i, c in enumerate(data.get("cases", [])):
         here = f"{where}: cases[{i}]" + (f" ({c['name']})" if "name" in c else "")
         bad = set(c) - {"name", "scenario", "random_seed", "agents", "seeds", "sharing", "planners", "overrides",
-                        "in_geomean"}
+                        "in_geomean", "starts"}
         if bad:
             raise SuiteError(f"{here}: unknown key(s) {sorted(bad)}")
         if "name" not in c:
@@ -195,7 +211,7 @@ def load_suite(path=None) -> Suite:
         case = Case(c["name"], c.get("scenario"), c.get("random_seed"), c.get("agents"),
                     list(c.get("seeds", seeds)), c.get("sharing", "map"), list(c.get("planners", [])),
                     _flatten(c.get("overrides", {})), bool(c.get("in_geomean", True)), str(path.parent),
-                    list(defaults))
+                    list(defaults), _check_starts(c.get("starts", starts), here))
         try:
             case_scenario(case)
         except Exception as e:  # noqa: BLE001 - report any reason with the case's name
@@ -213,6 +229,29 @@ def load_suite(path=None) -> Suite:
         comparisons.append({"name": cmp.get("name", f"{cmp['numerator']} / {cmp['denominator']}"),
                             "numerator": cmp["numerator"], "denominator": cmp["denominator"]})
     return Suite(where, data.get("description", ""), cases, variants, list(marks), comparisons)
+
+
+def _check_starts(n, where: str) -> int:
+    if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= len(START_OFFSETS_M):
+        raise SuiteError(f"{where}: starts must be an integer from 1 to {len(START_OFFSETS_M)} (the unmoved start "
+                         f"and up to four moved by 1 m), got {n!r}")
+    return n
+
+
+def moved_starts(sc, k: int):
+    """``sc`` with every vessel's start moved by START_OFFSETS_M[k] (kept inside the area);
+    headings and the other fields as they were. ``k`` 0 is ``sc`` itself."""
+    from world.world import default_starts
+
+    if k == 0:
+        return sc
+    dx, dy = START_OFFSETS_M[k]
+    sx, sy, _ = sc.grid.size_m
+    out = sc.model_copy(deep=True)
+    for v, ((x, y, z), heading) in zip(out.vessels, default_starts(sc)):
+        v.start_m = (min(max(x + dx, 0.0), sx), min(max(y + dy, 0.0), sy), z)
+        v.heading_deg = heading
+    return type(sc).model_validate(out.model_dump(mode="json"))
 
 
 def _apply_overrides(sc, overrides: dict):
@@ -296,7 +335,8 @@ def _run_job(job: dict) -> dict:
         b = bound_t90(world, sw.width_m)
         return {**job, "bound": b, "wall_s": time.perf_counter() - t0}
     variant = Variant(**job["variant"])
-    sc = case_scenario(case, variant)
+    start = int(job.get("start", 0))
+    sc = moved_starts(case_scenario(case, variant), start)
     seed = int(job["seed"])
     keep = job.get("keep_dir")
     with tempfile.TemporaryDirectory(prefix="orgsearch-suite-") as tmp:
@@ -312,7 +352,7 @@ def _run_job(job: dict) -> dict:
             s = run_planned(sc, make_planner(variant.planner, **variant.params), out, seed=seed,
                             sharing=case.sharing, plots=False)
     it = s["iterations"]
-    rec = {"seed": seed, "t90": s["t90"], "t80": s["t80"], "iterations": it,
+    rec = {"seed": seed, "start": start, "t90": s["t90"], "t80": s["t80"], "iterations": it,
            "t90_value": s["t90"] if s["t90"] is not None else it + 1, "censored": s["t90"] is None,
            "mean_time_to_detection": s["mean_time_to_detection"],
            "pos": {str(m): _at(s["pos_by_iteration"], m) for m in job["marks"]},
@@ -336,9 +376,11 @@ def _jobs(suite: Suite, keep_dir: Path | None) -> list[dict]:
             v = suite.variants[pname]
             seeds = case.seeds if v.uses_seed else case.seeds[:1]
             for seed in seeds:
-                kd = str(keep_dir / case.name / f"{pname}-s{seed}") if keep_dir else None
-                jobs.append({"kind": "run", "case": cd, "variant": v.to_dict(), "planner": pname, "seed": seed,
-                             "marks": suite.marks, "keep_dir": kd, "cost": cost * (5.0 if v.uses_seed else 1.0)})
+                for k in range(case.starts):
+                    kd = str(keep_dir / case.name / f"{pname}-s{seed}{f'-m{k}' if k else ''}") if keep_dir else None
+                    jobs.append({"kind": "run", "case": cd, "variant": v.to_dict(), "planner": pname, "seed": seed,
+                                 "start": k, "marks": suite.marks, "keep_dir": kd,
+                                 "cost": cost * (5.0 if v.uses_seed else 1.0)})
     jobs.sort(key=lambda j: -j["cost"])
     return jobs
 
@@ -377,12 +419,13 @@ def summarise(suite: Suite, results: list[dict]) -> dict:
         sc = case_scenario(case)
         t90, cens, pos, mttd, runs, t80, path = {}, {}, {}, {}, {}, {}, {}
         for pname in suite.planners_of(case):
-            recs = sorted(slot["runs"].get(pname, []), key=lambda r: r["seed"])
+            recs = sorted(slot["runs"].get(pname, []), key=lambda r: (r["seed"], r.get("start", 0)))
             if not recs:
                 continue
             if not suite.variants[pname].uses_seed:
-                # one run stands for every seed (module docstring)
-                recs = [dict(recs[0], seed=s) for s in case.seeds]
+                # one run (per start) stands for every seed (module docstring)
+                recs = sorted((dict(r, seed=s) for s in case.seeds for r in recs),
+                              key=lambda r: (r["seed"], r.get("start", 0)))
             t90[pname] = _median([r["t90_value"] for r in recs])
             cens[pname] = sum(r["censored"] for r in recs)
             t80[pname] = _median([r["t80"] for r in recs])
@@ -404,7 +447,7 @@ def summarise(suite: Suite, results: list[dict]) -> dict:
                     censored_ratios.append(name)
         cases.append({
             "name": case.name, "scenario": sc.name, "random_seed": case.random_seed, "in_geomean": case.in_geomean,
-            "agents": len(sc.vessels), "sharing": case.sharing, "seeds": case.seeds,
+            "agents": len(sc.vessels), "sharing": case.sharing, "seeds": case.seeds, "starts": case.starts,
             "iterations": sc.run.iterations,
             "t90": t90, "t90_censored": cens, "t80": t80, "ratios": ratios, "ratios_censored": censored_ratios,
             "bound": bound, "pos": pos, "mean_time_to_detection": mttd, "path_km_per_vessel": path,
@@ -428,8 +471,31 @@ def summarise(suite: Suite, results: list[dict]) -> dict:
     return {"suite": suite.path, "description": suite.description, "planners": list(suite.variants),
             "variants": {k: v.to_dict() for k, v in suite.variants.items()}, "marks": suite.marks,
             "cases": cases, "geomean": gm, "geomean_cases": gm_n, "geomean_censored_cases": gm_cens,
-            "comparisons": comps,
+            "comparisons": comps, "paired": paired(cases),
             "censoring": "a run that never reaches t90 counts as its iterations + 1 (flagged, never dropped)"}
+
+
+def paired(cases: list) -> dict:
+    """Each planner against the ORG run by run, over the cases in the geometric means:
+    {"P/org": {"runs": n, "cases": m, "geomean": exp(mean log ratio), "se_log": SE of that
+    mean (None for one run)}}, pairing the runs of the same case, seed and start."""
+    out = {}
+    names = {p for c in cases for p in c["runs"]} - {"org"}
+    for p in sorted(names):
+        logs, n_cases = [], 0
+        for c in cases:
+            if not c["in_geomean"] or "org" not in c["runs"] or p not in c["runs"]:
+                continue
+            ref = {(r["seed"], r.get("start", 0)): r["t90_value"] for r in c["runs"]["org"]}
+            pairs = [(r["t90_value"], ref[(r["seed"], r.get("start", 0))]) for r in c["runs"][p]
+                     if (r["seed"], r.get("start", 0)) in ref]
+            logs += [math.log(a / b) for a, b in pairs]
+            n_cases += bool(pairs)
+        if logs:
+            se = statistics.stdev(logs) / math.sqrt(len(logs)) if len(logs) > 1 else None
+            out[f"{p}/org"] = {"runs": len(logs), "cases": n_cases, "geomean": math.exp(statistics.fmean(logs)),
+                               "se_log": se}
+    return out
 
 
 def _median_is_censored(recs) -> bool:
@@ -457,28 +523,32 @@ def format_tables(result: dict) -> str:
     planners = result["planners"]
     ratio_cols = [r for r in RATIOS if r in result["geomean"]]
     fmt = lambda v: "-" if v is None else f"{v:.2f}"
-    out = [f"suite {result['suite']}: {len(result['cases'])} cases; t90 = median over run seeds "
+    moved = any(c.get("starts", 1) > 1 for c in result["cases"])
+    out = [f"suite {result['suite']}: {len(result['cases'])} cases; t90 = median over run seeds"
+           f"{' x starts' if moved else ''} "
            f"(>N: the median run never reached t90 in N iterations, counted as N + 1)"]
-    head = ["case", "K", "seeds"] + planners + ["bound"] + ratio_cols
+    head = ["case", "K", "seeds"] + (["starts"] if moved else []) + planners + ["bound"] + ratio_cols
     rows = []
     for c in result["cases"]:
         rows.append([c["name"] + ("" if c["sharing"] == "map" else f" [{c['sharing']}]"), str(c["agents"]),
-                     ",".join(map(str, c["seeds"]))] + [_fmt_t(c, p) for p in planners]
+                     ",".join(map(str, c["seeds"]))] + ([str(c.get("starts", 1))] if moved else [])
+                    + [_fmt_t(c, p) for p in planners]
                     + [str(c["bound"].get("t90", "-"))]
                     + [fmt(c["ratios"].get(r)) + ("*" if r in c["ratios_censored"] else "") for r in ratio_cols])
-    rows.append(["geomean", "", ""] + [""] * len(planners) + [""]
+    rows.append(["geomean", "", ""] + ([""] if moved else []) + [""] * len(planners) + [""]
                 + [fmt(result["geomean"].get(r)) for r in ratio_cols])
     out += _table(head, rows)
     out.append("* a censored median on one side: the ratio is a bound, not a figure")
     out.append("")
-    out.append("mean time to detection (iterations; sum over t of 1 - POS(t) up to the horizon), median over seeds")
+    over = "median over seeds" + (" x starts" if moved else "")
+    out.append(f"mean time to detection (iterations; sum over t of 1 - POS(t) up to the horizon), {over}")
     head = ["case"] + planners
     rows = [[c["name"]] + [f"{c['mean_time_to_detection'][p]:.1f}" if c["mean_time_to_detection"].get(p) is not None
                            else "-" for p in planners] for c in result["cases"]]
     out += _table(head, rows)
     for m in result["marks"]:
         out.append("")
-        out.append(f"POS at iteration {m} (probability a target present at the start is detected), median over seeds")
+        out.append(f"POS at iteration {m} (probability a target present at the start is detected), {over}")
         rows = [[c["name"]] + [f"{c['pos'][p][m]:.3f}" if p in c["pos"] else "-" for p in planners]
                 for c in result["cases"]]
         out += _table(head, rows)
@@ -487,6 +557,13 @@ def format_tables(result: dict) -> str:
         for cmp in result["comparisons"]:
             a, b = cmp["t90"]
             out.append(f"{cmp['name']}: t90 {a} / {b} = {fmt(cmp['ratio'])}")
+    if result.get("paired"):
+        out.append("")
+        out.append("run by run against the ORG (same case, seed and start; cases in the geometric means): "
+                   "geometric mean of the t90 ratios, standard error of the mean log ratio")
+        for name, pr in result["paired"].items():
+            se = "-" if pr["se_log"] is None else f"{pr['se_log']:.3f}"
+            out.append(f"  {name}: {pr['geomean']:.3f} (SE {se}; {pr['runs']} runs over {pr['cases']} cases)")
     errs = [(c["name"], e) for c in result["cases"] for e in c["errors"]]
     for name, e in errs:
         out.append(f"ERROR {name} {e['planner']} seed {e['seed']}: {e['error']}")
@@ -548,8 +625,10 @@ def _plot(result: dict, path: Path) -> None:
 
 
 def run_suite(suite: Suite, out_dir, jobs: int | None = None, progress: bool = True, keep_runs: bool = False,
-              cases: list | None = None, planners: list | None = None, seeds: list | None = None) -> dict:
-    """Run the suite (optionally only some cases, planners, seeds); write OUT; return suite.json."""
+              cases: list | None = None, planners: list | None = None, seeds: list | None = None,
+              starts: int | None = None) -> dict:
+    """Run the suite (optionally only some cases, planners, seeds; ``starts`` for every
+    case); write OUT; return suite.json."""
     from services.runs.progress import iteration_bar
 
     t0 = time.perf_counter()
@@ -566,6 +645,10 @@ def run_suite(suite: Suite, out_dir, jobs: int | None = None, progress: bool = T
     if seeds:
         for c in suite.cases:
             c.seeds = list(seeds)
+    if starts is not None:
+        n_starts = _check_starts(starts, "--starts")
+        for c in suite.cases:
+            c.starts = n_starts
     names = {c.name for c in suite.cases}
     suite.comparisons = [c for c in suite.comparisons
                          if all(c[s].split(":")[0] in names and c[s].split(":")[1] in suite.variants
@@ -582,7 +665,7 @@ def run_suite(suite: Suite, out_dir, jobs: int | None = None, progress: bool = T
         bar.update(1)
         if r["kind"] == "run" and "record" in r:
             t = r["record"]["t90"]
-            bar.set_postfix(last=f"{r['case']['name']}:{r['planner']}:s{r['seed']} t90={t if t is not None else '-'}")
+            bar.set_postfix(last=f"{_run_key(r)} t90={t if t is not None else '-'}")
 
     try:
         if n == 1:
@@ -611,22 +694,29 @@ def run_suite(suite: Suite, out_dir, jobs: int | None = None, progress: bool = T
         pass
     (out / "suite.json").write_text(json.dumps(result, indent=1))
     (out / "suite.txt").write_text(format_tables(result) + "\n")
-    curves = {f"{r['case']['name']}:{r['planner']}:s{r['seed']}": r["curves"] for r in results if "curves" in r}
+    curves = {_run_key(r): r["curves"] for r in results if "curves" in r}
     (out / "curves.json").write_text(json.dumps(curves))
     _plot(result, out / "suite.png")
     return result
 
 
+def _run_key(r: dict) -> str:
+    """CASE:PLANNER:sSEED, with :mK for a moved start K."""
+    k = r.get("start", 0)
+    return f"{r['case']['name']}:{r['planner']}:s{r['seed']}" + (f":m{k}" if k else "")
+
+
 def suite_cli(args) -> int:
     """``orgsearch bench --suite [FILE] [--out DIR] [--json] [--jobs N] [--keep-runs]
-    [--cases A,B] [--planners P,Q] [--seeds 0,1]``."""
+    [--cases A,B] [--planners P,Q] [--seeds 0,1] [--starts N]``."""
     split = lambda s: [x.strip() for x in s.split(",") if x.strip()] if s else None
     path = None if args.suite in (None, "default") else args.suite
     suite = load_suite(path)
     out = Path(args.out) if args.out else Path("bench-suite")
     seeds = [int(s) for s in split(args.seeds)] if getattr(args, "seeds", None) else None
     result = run_suite(suite, out, jobs=args.jobs, progress=not args.json, keep_runs=args.keep_runs,
-                       cases=split(args.cases), planners=split(args.planners), seeds=seeds)
+                       cases=split(args.cases), planners=split(args.planners), seeds=seeds,
+                       starts=getattr(args, "starts", None))
     if args.json:
         print(json.dumps(result, indent=1))
     else:

@@ -31,6 +31,8 @@ def add_subcommands(sub) -> None:
     p.add_argument("--cases", default=None, help="suite: only these cases (comma-separated names)")
     p.add_argument("--planners", default=None, help="suite: only these planners (comma-separated)")
     p.add_argument("--seeds", default=None, help="suite: these run seeds for every case (comma-separated)")
+    p.add_argument("--starts", type=int, default=None, metavar="N",
+                   help="suite: N runs per planner and seed, the unmoved start and starts moved 1 m (1-5)")
     p.add_argument("--agents", type=int, default=None)
     p.add_argument("--seed", type=int, default=None)
     p.add_argument("--iterations", type=int, default=None)
