@@ -419,13 +419,12 @@ def summarise(suite: Suite, results: list[dict]) -> dict:
         sc = case_scenario(case)
         t90, cens, pos, mttd, runs, t80, path = {}, {}, {}, {}, {}, {}, {}
         for pname in suite.planners_of(case):
-            recs = sorted(slot["runs"].get(pname, []), key=lambda r: (r["seed"], r.get("start", 0)))
+            recs = sorted(slot["runs"].get(pname, []), key=_replicate)
             if not recs:
                 continue
             if not suite.variants[pname].uses_seed:
                 # one run (per start) stands for every seed (module docstring)
-                recs = sorted((dict(r, seed=s) for s in case.seeds for r in recs),
-                              key=lambda r: (r["seed"], r.get("start", 0)))
+                recs = sorted((dict(r, seed=s) for s in case.seeds for r in recs), key=_replicate)
             t90[pname] = _median([r["t90_value"] for r in recs])
             cens[pname] = sum(r["censored"] for r in recs)
             t80[pname] = _median([r["t80"] for r in recs])
@@ -475,6 +474,11 @@ def summarise(suite: Suite, results: list[dict]) -> dict:
             "censoring": "a run that never reaches t90 counts as its iterations + 1 (flagged, never dropped)"}
 
 
+def _replicate(rec: dict) -> tuple:
+    """(seed, start) of a run record: which runs of two planners pair up."""
+    return rec["seed"], rec.get("start", 0)
+
+
 def paired(cases: list) -> dict:
     """Each planner against the ORG run by run, over the cases in the geometric means:
     {"P/org": {"runs": n, "cases": m, "geomean": exp(mean log ratio), "se_log": SE of that
@@ -486,9 +490,8 @@ def paired(cases: list) -> dict:
         for c in cases:
             if not c["in_geomean"] or "org" not in c["runs"] or p not in c["runs"]:
                 continue
-            ref = {(r["seed"], r.get("start", 0)): r["t90_value"] for r in c["runs"]["org"]}
-            pairs = [(r["t90_value"], ref[(r["seed"], r.get("start", 0))]) for r in c["runs"][p]
-                     if (r["seed"], r.get("start", 0)) in ref]
+            ref = {_replicate(r): r["t90_value"] for r in c["runs"]["org"]}
+            pairs = [(r["t90_value"], ref[_replicate(r)]) for r in c["runs"][p] if _replicate(r) in ref]
             logs += [math.log(a / b) for a, b in pairs]
             n_cases += bool(pairs)
         if logs:
