@@ -167,9 +167,14 @@ class Org:
         # 2. long-term goals: the best-ranked stimulus beyond T_physical joins the list
         if self.spec.dynamic_lt_goals and stim.n:
             # the largest indicator beyond T_physical, the lowest index among equals (the
-            # indicator is >= 0, so 0 elsewhere leaves the choice as it is); a registered
+            # indicator is >= 0, so 0 elsewhere leaves the choice as it is); while the best
+            # winner fires below goal_by_prob_below, the largest PROB instead; a registered
             # return is passed over with goals_skip_returns
-            far = np.where(stim.dist > space.t_physical, indicator, 0.0)
+            beyond = stim.dist > space.t_physical
+            if win.size and indicator[win[0]] < self.spec.goal_by_prob_below:
+                far = np.where(beyond, batch.source(PropertySpace.cols(P.PROB).start), 0.0)
+            else:
+                far = np.where(beyond, indicator, 0.0)
             if self.spec.goals_skip_returns:
                 far[np.asarray(stim.rxss, dtype=bool)] = 0.0
             best = int(np.argmax(far))

@@ -261,6 +261,12 @@ class OrgSpec(_Model):
     #: reduce, SPEC section 2) does not become a dynamic long-term goal: such a goal is
     #: never achieved, so it would never stop attracting (docs/notes-search.md section 20)
     goals_skip_returns: bool = True
+    #: while the ORG's attention is weak (its best winner fires below this), the dynamic
+    #: long-term goal is the most probable stimulus beyond T_physical (the highest PROB),
+    #: not the best-ranked one: in the tail the winners are poor cells at the sonar's
+    #: fringe and the rich water lies farther off (docs/notes-search.md section 23);
+    #: 0: always the best-ranked (the seed, VI.C.1)
+    goal_by_prob_below: float = Field(0.2, ge=0, le=1)
     #: a remembered goal attracts while its membership to a long-term rule is at least this
     lt_min_membership: float = Field(0.1, ge=0, le=1)
     #: a stimulus reacts (joins the ranking) only if a rule fires on it at least this strongly

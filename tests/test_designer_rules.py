@@ -33,10 +33,12 @@ def test_the_shipped_rules_are_instinct4_the_edge_instinct_and_the_designers_lon
     assert INSTINCTS["instinct4"] == "IF prob IS large_pos AND sir IS 0 THEN ddist IS large_neg INTENT dprob IS large_neg"
     assert INSTINCTS["edge"] == ("IF prob IS large_pos AND edge IS 0 AND dist IS 0.5*t_physical "
                                  "THEN ddist IS large_neg INTENT dprob IS large_neg")
-    # the paper's scenarios reproduce the seed: its instinct and its long-term rule
+    # the paper's scenarios reproduce the seed: its instinct, its long-term rule and its
+    # dynamic goal (the best-ranked far stimulus, whatever the firing)
     for name in ("paper-fig8", "paper-fig13", "paper-fig15", "paper-fig16"):
         sc = load_scenario(name)
         assert sc.org.instincts[0] in ("instinct1", "instinct3") and sc.org.longterm_rules == [SEED_LONGTERM_RULE]
+        assert sc.org.goal_by_prob_below == 0.0
 
 
 def test_instinct4_membership_by_hand():

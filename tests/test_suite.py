@@ -168,6 +168,7 @@ def test_the_shipped_suite_declares_the_issue_cases():
     # the ORG as shipped on the paper's worlds, whose files pin the seed's rules
     fig15 = case_scenario(s.cases[names.index("paper-fig15")], org)
     assert fig15.org.instincts == SHIPPED_INSTINCTS and fig15.org.longterm_rules == [LONGTERM_RULE]
+    assert fig15.org.goal_by_prob_below == 0.2 and load_scenario("paper-fig15").org.goal_by_prob_below == 0.0
     assert fig15.sensing.t_physical_m == 6000.0 and fig15.vessels[0].start_m[:2] == (8000.0, 800.0)
     # paper-fig13's file switches learning and speculation off (the seed's Fig. 13); the
     # bench's ORG has them on, and its variants take each away
