@@ -8,7 +8,6 @@ threshold, the goal is the most probable stimulus beyond T_physical instead. The
 worked out from the world's map by that definition, not from the ORG."""
 
 import numpy as np
-import pytest
 
 from org_agent.factory import make_org
 from org_agent.longterm import GOAL_TYPE
