@@ -210,6 +210,10 @@ def test_the_held_out_suite_shares_no_case_with_the_shipped_one():
     seeds2 = [c.random_seed for c in held2.cases]
     assert len(seeds2) == 8 and None not in seeds2
     assert not set(seeds2) & (set(seeds) | {c.random_seed for c in shipped.cases})
+    held3 = load_suite(Path(str(resources.files("services.bench").joinpath("heldout3.toml"))))
+    seeds3 = [c.random_seed for c in held3.cases]
+    assert seeds3 == list(range(47, 71))  # and so none of the others, nor the sweeps' 31-46
+    assert not set(seeds3) & (set(seeds) | set(seeds2) | {c.random_seed for c in shipped.cases})
 
 
 @pytest.mark.parametrize("body, match", [
