@@ -9,10 +9,9 @@ worked out from the world's map by that definition, not from the ORG."""
 
 import numpy as np
 
-from org_agent.factory import make_org
-from org_agent.longterm import GOAL_TYPE
 from schemas.scenario import Scenario
-from world.world import World
+
+from goal_helpers import first_goal
 
 T_PHYS = 3000.0
 
@@ -28,17 +27,6 @@ def _scenario(base=0.05, **org):
         "vessels": [{"id": "v0", "start_m": [4000.0, 8000.0, 0.0], "heading_deg": 0.0}]})
 
 
-def _first_goal(sc):
-    w = World(sc)
-    org = make_org(sc, w, "v0")
-    stim = w.sense("v0")
-    d = org.decide(stim)
-    cells = [mo.cell for mo in org.core.rows["lt"].items
-             if mo.effect is None and mo.condition.type == GOAL_TYPE and mo.origin == "goal"]
-    assert len(cells) == 1, "one dynamic goal after the first decision"
-    return stim, d, cells[0]
-
-
 def _most_probable_far(stim):
     """The stimulus beyond T_physical with the highest P_ND, the lowest index among equals."""
     far = np.where(stim.dist > T_PHYS, stim.prob, -1.0)
@@ -46,7 +34,7 @@ def _most_probable_far(stim):
 
 
 def test_weak_attention_takes_the_most_probable_far_water_as_its_goal():
-    stim, d, cell = _first_goal(_scenario())
+    _, stim, d, cell = first_goal(_scenario())
     assert 0 < d.winner_indicator[0] < 0.2  # the set-up: the best winner fires weakly
     hot = _most_probable_far(stim)
     i = int(np.flatnonzero(stim.idx == hot)[0])
@@ -58,7 +46,7 @@ def test_weak_attention_takes_the_most_probable_far_water_as_its_goal():
 def test_without_the_option_the_goal_is_the_best_ranked_far_stimulus():
     """Threshold 0 is the seed's rule: the goal is the far stimulus the instincts rank best,
     here low water just beyond T_physical, not the hot spot 14 km off."""
-    stim, d, cell = _first_goal(_scenario(goal_by_prob_below=0.0))
+    _, stim, d, cell = first_goal(_scenario(goal_by_prob_below=0.0))
     i = int(np.flatnonzero(stim.idx == cell)[0])
     assert T_PHYS < stim.dist[i] < 8000.0 and stim.prob[i] < 0.1
     assert cell != _most_probable_far(stim)
@@ -67,9 +55,9 @@ def test_without_the_option_the_goal_is_the_best_ranked_far_stimulus():
 def test_strong_attention_keeps_the_best_ranked_goal():
     """Uniform P_ND 0.5 (every cell as probable as the best, PROB 1): the best winner fires
     strongly, and the goal is the one the threshold 0 gives."""
-    _, d, cell = _first_goal(_scenario(base=0.5))
+    _, _, d, cell = first_goal(_scenario(base=0.5))
     assert d.winner_indicator[0] >= 0.2
-    _, _, cell_off = _first_goal(_scenario(base=0.5, goal_by_prob_below=0.0))
+    _, _, _, cell_off = first_goal(_scenario(base=0.5, goal_by_prob_below=0.0))
     assert cell == cell_off
 
 

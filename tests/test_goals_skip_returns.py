@@ -10,9 +10,10 @@ still ranks and reacts like any cell)."""
 import numpy as np
 
 from org_agent.factory import make_org
-from org_agent.longterm import GOAL_TYPE
 from schemas.scenario import Scenario
 from world.world import World
+
+from goal_helpers import first_goal, goal_cells
 
 T_PHYS = 3000.0
 
@@ -25,33 +26,18 @@ def _scenario(false_targets=(), **org):
         "vessels": [{"id": "v0", "start_m": [4000.0, 8000.0, 0.0], "heading_deg": 0.0}]})
 
 
-def _goal_cells(org):
-    return [mo.cell for mo in org.core.rows["lt"].items
-            if mo.effect is None and mo.condition.type == GOAL_TYPE and mo.origin == "goal"]
-
-
-def _first_goal(sc):
-    w = World(sc)
-    org = make_org(sc, w, "v0")
-    stim = w.sense("v0")
-    d = org.decide(stim)
-    cells = _goal_cells(org)
-    assert len(cells) == 1, "one dynamic goal after the first decision"
-    return w, stim, d, cells[0]
-
-
 def test_a_false_target_where_the_goal_would_be_is_passed_over():
     # the goal the ORG picks in open water: the best-ranked stimulus beyond T_physical
-    w0, stim0, _, c0 = _first_goal(_scenario())
+    w0, stim0, _, c0 = first_goal(_scenario())
     i0 = int(np.flatnonzero(stim0.idx == c0)[0])
     assert stim0.dist[i0] > T_PHYS
     ft = tuple(int(v) for v in w0.grid.unflat(c0))
     # the same cell holds a false target: at the prior it ranks as before (no instinct
     # names RXSS), so without the option it is still the goal
-    _, _, _, c_off = _first_goal(_scenario([ft], goals_skip_returns=False))
+    _, _, _, c_off = first_goal(_scenario([ft], goals_skip_returns=False))
     assert c_off == c0
     # with the option the goal is another cell: no return there, beyond T_physical
-    _, stim, _, c_on = _first_goal(_scenario([ft], goals_skip_returns=True))
+    _, stim, _, c_on = first_goal(_scenario([ft], goals_skip_returns=True))
     assert c_on != c0
     j = int(np.flatnonzero(stim.idx == c_on)[0])
     assert not stim.rxss[j] and stim.dist[j] > T_PHYS
@@ -76,11 +62,11 @@ def test_when_every_far_stimulus_is_a_return_no_goal_is_learned():
     assert far.any() and stim.rxss[far].all()  # the set-up: every far stimulus is a return
     org = make_org(sc, w, "v0")
     org.decide(stim)
-    assert _goal_cells(org) == []
+    assert goal_cells(org) == []
     sc_off = sc.model_copy(update={"org": sc.org.model_copy(update={"goals_skip_returns": False})})
     org_off = make_org(sc_off, World(sc_off), "v0")
     org_off.decide(World(sc_off).sense("v0"))
-    assert len(_goal_cells(org_off)) == 1 and w.rxss[_goal_cells(org_off)[0]]
+    assert len(goal_cells(org_off)) == 1 and w.rxss[goal_cells(org_off)[0]]
 
 
 def test_no_false_target_is_ever_learned_as_a_goal_over_a_run():
