@@ -43,7 +43,7 @@ class Reaction:
     values: np.ndarray  # (S, C')
     valid: np.ndarray  # (S, C')
     indicator: np.ndarray  # (S,)
-    strengths: np.ndarray  # (S, J) membership to each cluster with an effect
+    strengths: np.ndarray  # (S, J) membership to each cluster with an effect of the inputs' type
     cluster_ids: list  # (J,) ids of those clusters
     #: position of each of ``cols`` by column, if known (else looked up)
     col_index: dict | None = field(default=None, repr=False, compare=False)
@@ -135,15 +135,22 @@ class Row:
             self._cache = (cv, ca, types, ev, ea, ea.any(axis=1))
         return self._cache
 
-    def selection(self, effect_only: bool) -> np.ndarray:
-        """Slots of the clusters REACT (``effect_only``: those with an effect) or
-        LEARN / RECALL compare an input to."""
+    def selection(self, effect_only: bool, u_type: int | None = None) -> np.ndarray:
+        """Slots of the clusters REACT (``effect_only``: those with an effect; with
+        ``u_type``, only those whose condition has that type, the only ones Eq. 2 lets
+        match an input of that type) or LEARN / RECALL compare an input to."""
         cache = self._eplans if effect_only else self._plans
-        sel = cache.get("sel")
+        key = "sel" if u_type is None or not effect_only else ("sel", int(u_type))
+        sel = cache.get(key)
         if sel is None:
-            has = self.arrays()[5]
-            sel = np.flatnonzero(has) if effect_only else np.arange(len(self))
-            cache["sel"] = sel = _frozen(sel)[0]
+            _, _, types, _, _, has = self.arrays()
+            if not effect_only:
+                sel = np.arange(len(self))
+            elif u_type is None:
+                sel = np.flatnonzero(has)
+            else:
+                sel = np.flatnonzero(has & (types == int(u_type)))
+            cache[key] = sel = _frozen(sel)[0]
         return sel
 
     def _content_plan(self, key: tuple, build):
@@ -162,7 +169,7 @@ class Row:
         plan = cache.get(key)
         if plan is None:
             cv, ca, types, _, _, _ = self.arrays()
-            sel = self.selection(effect_only)
+            sel = self.selection(effect_only, u_type)
             cv, ca, types = cv[sel], ca[sel], types[sel]
 
             def build():
@@ -177,8 +184,10 @@ class Row:
         return plan
 
     def _typed_plan(self, key: tuple, u_type: int, cv, ca, types, build):
-        """The plan by content. A cluster of another type than the inputs' cannot match
-        them (Eq. 2 matches types), and its row of an all-Gaussian plan holds zeros
+        """The plan by content. REACT's plans hold only clusters of the inputs' type; LEARN
+        and RECALL compare with every cluster of the row. A cluster of another type than
+        the inputs' cannot match them (Eq. 2 matches types), and its row of an all-Gaussian
+        plan holds zeros
         whatever its values (A = 0 where W is false, so its m is exp(+-0) x 0 = +0): such
         a plan is also kept under a key of the matching clusters' content alone, so a
         change to a cluster of another type (a constraint rule merged every iteration)
@@ -195,13 +204,14 @@ class Row:
                 self._content_plan(lean, lambda: plan)
         return plan
 
-    def reaction_plan(self, space: PropertySpace) -> tuple[ReactionPlan, list]:
-        """Eq. 3 prepared for the clusters with an effect, and their ids."""
-        key = ("r", id(space))
+    def reaction_plan(self, space: PropertySpace, u_type: int) -> tuple[ReactionPlan, list]:
+        """Eq. 3 prepared for the clusters with an effect whose condition has type
+        ``u_type``, and their ids."""
+        key = ("r", id(space), int(u_type))
         got = self._eplans.get(key)
         if got is None:
             _, _, _, ev, ea, _ = self.arrays()
-            sel = self.selection(True)
+            sel = self.selection(True, u_type)
             ev, ea = ev[sel], ea[sel]
 
             def build():
@@ -240,13 +250,17 @@ class Core:
 
     # -- membership --------------------------------------------------------------------
     def memberships(self, batch: StimulusBatch, row: Row, effect_only: bool) -> tuple[np.ndarray, np.ndarray]:
+        """(m (S, J), the J slots): to every cluster of the row (LEARN, RECALL), or for REACT
+        (``effect_only``) to the clusters with an effect of the batch's type, the only ones
+        Eq. 2 lets match it. The listing's variant keeps every cluster with an effect:
+        its bestMatch divides the reaction by their number."""
         if self.variant != "text":
             cv, ca, types, ev, ea, has = row.arrays()
             sel = np.flatnonzero(has) if effect_only else np.arange(len(row))
             m = membership(self.space, batch.values, batch.active, batch.type, cv[sel], ca[sel], types[sel],
                            self.variant)
             return m, sel
-        sel = row.selection(effect_only)
+        sel = row.selection(effect_only, batch.type)
         groups = batch.groups()
         if len(groups) == 1:
             plan = row.membership_plan(self.space, groups[0][1], batch.type, effect_only)
@@ -279,8 +293,9 @@ class Core:
 
     def _react_text(self, batch, row: Row) -> Reaction | None:
         """REACT with the row's cached plans, Eq. 2 and Eq. 3 fused block by block (the
-        same bits as memberships() then reaction()); None when no cluster has an effect."""
-        rplan, ids = row.reaction_plan(self.space)
+        same bits as memberships() then reaction()); None when no cluster of the batch's
+        type has an effect."""
+        rplan, ids = row.reaction_plan(self.space, batch.type)
         J, K = len(ids), len(rplan.cols)
         if J == 0 or K == 0:
             return None

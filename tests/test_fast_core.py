@@ -98,7 +98,7 @@ def _membership_1t(*args):
 def _reference_react(core, batch):
     row = core.row_for(batch.type)
     cv, ca, types, ev, ea = _by_hand(row)
-    sel = np.flatnonzero(ea.any(axis=1))
+    sel = np.flatnonzero(ea.any(axis=1) & (types == batch.type))  # Eq. 2 matches types only
     m = _membership_1t(core.space, batch.values, batch.active, batch.type, cv[sel], ca[sel], types[sel])
     with threadpool_limits(limits=1, user_api="blas"):
         cols, values, valid = reaction(core.space, m, ev[sel], ea[sel])
@@ -154,7 +154,7 @@ def test_react_bit_identical_with_many_rules():
     core.rows["rt"].capacity = 40
     for S in (3 * 1024 + 5, 1024 + 1):
         stim = _stimuli(space, rng, S, out_of_range=True)
-        assert fuzzy.block_size(len(core.rows["rt"].reaction_plan(space)[1]), 8) < fuzzy.BLOCK
+        assert fuzzy.block_size(len(core.rows["rt"].reaction_plan(space, RT)[1]), 8) < fuzzy.BLOCK
         _same(core.react(SensedBatch(stim)), _reference_react(core, stimulus_batch(stim)))
 
 
@@ -225,11 +225,11 @@ def test_react_cache_follows_learning():
 
 @pytest.mark.parametrize("triangular", [False, True])
 def test_a_constraint_merged_keeps_the_stimuli_plan(triangular):
-    """A constraint rule (another type) merged every iteration: the stimuli's membership
-    plan of an all-Gaussian space is found again, not rebuilt (the same object), and REACT
-    stays the reference's bit for bit (sign of zero included); with a non-Gaussian column
-    the plan reads every cluster's values and is rebuilt. A rule of the stimuli's own type
-    learned: rebuilt, and still the reference's."""
+    """A constraint rule (another type) merged every iteration: REACT to stimuli holds
+    only the clusters of the stimuli's type, so their membership plan is found again, not
+    rebuilt, with Gaussian and with non-Gaussian columns, and REACT stays the reference's
+    bit for bit (sign of zero included). A rule of the stimuli's own type learned:
+    rebuilt, and still the reference's."""
     rng = np.random.default_rng(5)
     space = _space(triangular)
     core = _core(space, rng, n_rules=6)
@@ -251,7 +251,7 @@ def test_a_constraint_merged_keeps_the_stimuli_plan(triangular):
                                 PropertyObject(IRT).set(P.DPOS, [250.0 - 5 * k, -150.0, 0.0]), origin="constraint")
             assert core.learn(cons, k + 1)["event"] == "merged"
             _same(core.react(SensedBatch(stim)), _reference_react(core, batch))
-        assert (built.count(RT) >= 1) if triangular else (built.count(RT) == 0)
+        assert built.count(RT) == 0
         built.clear()
         assert core.learn(_random_rule(space, rng), 9)["event"] in ("created", "replaced")
         _same(core.react(SensedBatch(stim)), _reference_react(core, batch))
@@ -379,7 +379,8 @@ def test_goal_changes_keep_the_rule_plans():
     row.items[1].condition.values[PropertySpace.cols(P.PROB)] = 0.4
     row.changed(effects=False)
     assert all(row._eplans[k] is v for k, v in plans.items() if k in row._eplans)
-    assert ("r", id(space)) in row._eplans and row._eplans[("r", id(space))] is plans[("r", id(space))]
+    key = ("r", id(space), b.type)
+    assert key in row._eplans and row._eplans[key] is plans[key]
     goals = [j for j, mo in enumerate(row.items) if mo.effect is None]
     batch = row.items[goals[0]].condition.as_batch()
     _same(core.react(batch), _reference_react(core, batch))
@@ -464,3 +465,34 @@ def test_self_reflection_skip_is_the_same_decision():
         assert d.rule_ids == e.rule_ids and d.winner_strengths.tobytes() == e.winner_strengths.tobytes()
         if step != "none":
             assert org.core.can_react(IRT)
+
+
+@pytest.mark.parametrize("S", [5, fuzzy.BLOCK + 1])
+def test_react_over_its_type_equals_react_over_every_rule(S):
+    """REACT holds only the clusters of the input's type: over every cluster with an
+    effect (Eq. 2 and Eq. 3 as fuzzy.membership and fuzzy.reaction define them) the
+    others' memberships are 0 and the reaction and indicator are the same numbers."""
+    rng = np.random.default_rng(40 + S)
+    space = _space()
+    core = _core(space, rng)
+    row = core.rows["rt"]
+    cv, ca, types, ev, ea = _by_hand(row)
+    assert len(set(types[ea.any(axis=1)])) >= 3  # stimuli's rules, a vessel rule, a constraint rule
+    stim = _stimuli(space, rng, S)
+    batch = stimulus_batch(stim)
+    every = np.flatnonzero(ea.any(axis=1))
+    m_all = _membership_1t(space, batch.values, batch.active, batch.type, cv[every], ca[every], types[every])
+    cols_all, values_all, valid_all = reaction(space, m_all, ev[every], ea[every])
+    r = core.react(SensedBatch(stim))
+    own = types[every] == batch.type
+    assert r.cluster_ids == [row.ids[j] for j in every[own]]
+    assert not m_all[:, ~own].any() and np.allclose(r.strengths, m_all[:, own], rtol=0, atol=1e-15)
+    assert np.allclose(r.indicator, m_all.max(axis=1), rtol=0, atol=1e-15)
+    for k, c in enumerate(cols_all):
+        hit = np.flatnonzero(r.cols == c)
+        if hit.size:
+            assert np.array_equal(r.valid[:, hit[0]], valid_all[:, k])
+            assert np.allclose(r.values[:, hit[0]], values_all[:, k], rtol=1e-12, atol=1e-9)
+        else:  # a column only other types' rules have: nothing of this type reacts there
+            assert not valid_all[:, k].any()
+    assert valid_all.any()
