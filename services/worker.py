@@ -15,7 +15,9 @@ Two ways to start one, same bytes in and out:
   forked from the agent process's multiprocessing fork server (one for all the vessels
   it hosts: the vessels share the runner) that has imported ``world`` and
   ``org_agent`` once, so a worker starts in milliseconds instead of the ~0.3 s of a new
-  interpreter importing numpy; the job and result travel over a pipe. A worker runs
+  interpreter importing numpy, and has run one small alternate
+  (:mod:`services.worker_warmup`), so a worker inherits warm code; the job and result
+  travel over a pipe. A worker runs
   only while its parent holds one of the host's N worker slots (N = the cores;
   :mod:`services.worker_slots`), so the host's agent processes share one bounded pool.
 
@@ -363,7 +365,7 @@ class _ForkPool:
         import multiprocessing as mp
 
         self.ctx = mp.get_context("forkserver")
-        self.ctx.set_forkserver_preload(["services.worker"])
+        self.ctx.set_forkserver_preload(["services.worker", "services.worker_warmup"])
         self.spawned = 0
         self.slots = slots
 
