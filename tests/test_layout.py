@@ -13,7 +13,7 @@ ROOT = Path(__file__).resolve().parents[1]
 ORDER = ["schemas", "world", "org_agent", "planners", "services"]
 #: what the top of services/ may hold: the Zenoh processes and what they share
 # worker_slots: the speculation workers' host-wide pool, beside the worker itself
-SERVICES_TOP = {"__init__", "router", "world_service", "agent_service", "worker", "worker_slots", "launcher",
+SERVICES_TOP = {"__init__", "router", "world_service", "agent_service", "worker", "worker_slots", "worker_warmup", "launcher",
                 "zenoh_config", "wire", "inbound"}
 
 
