@@ -46,6 +46,7 @@ from schemas.messages import (DecisionModel, EventMsg, FilteredMsg, KnowledgeMsg
                               ScenarioReply, SnapshotReply, StimuliMsg, StopMsg, Tick, WireError, from_wire, to_wire)
 from services import inbound, wire
 from services.inbound import Invalid
+from services.zenoh_config import reliable
 
 __all__ = ["AgentService", "AgentProcess", "Frame", "SnapshotCache", "build_frame", "fetch_scenario"]
 
@@ -221,7 +222,7 @@ class AgentService:
 
     def _put(self, key: str, msg) -> None:
         self._out.append((key, msg))
-        self.z.put(key, to_wire(msg))
+        self.z.put(key, to_wire(msg), congestion_control=reliable())
 
     def _reject(self, key: str, r: Invalid) -> None:
         self.rejected += 1
@@ -315,7 +316,7 @@ class AgentService:
                 for k, m in last[2]:  # the world repeated itself: the same answer again
                     if m.challenge != msg.challenge:
                         m = m.model_copy(update={"challenge": msg.challenge})
-                    self.z.put(k, to_wire(m))
+                    self.z.put(k, to_wire(m), congestion_control=reliable())
                 return
             inbound.guarded(leaf, self.check, leaf, msg)
         except WireError as e:

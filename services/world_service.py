@@ -76,6 +76,7 @@ from schemas.messages import (VIEW_ROWS, EventMsg, FilteredMsg, KnowledgeMsg, Le
                               VesselStateModel, WireError, from_wire, to_wire)
 from services import inbound, wire
 from services.inbound import Invalid
+from services.zenoh_config import reliable
 from services.runs.run_folder import (Recorder, quantize_map, scenario_area, standard_json, stop_reason,
                                       winner_properties)
 from world.physics import InvalidMove
@@ -147,7 +148,7 @@ class WorldService:
         self.wall_before = 0.0
         self.timing = {"messaging_s": 0.0, "speculation_s": 0.0, "world_compute_s": 0.0, "agent_compute_s": 0.0,
                        "rounds": 0, "rejected": 0, "link_down_s": 0.0, "router_lost_s": 0.0, "snapshot_queries": 0,
-                       "snapshot_bytes": 0}
+                       "snapshot_bytes": 0, "resent": 0}
         self.out.mkdir(parents=True, exist_ok=True)
         ck = None if fresh else load_checkpoint(self.out, run)
         if ck is not None:
@@ -218,7 +219,7 @@ class WorldService:
         msg = ViewFrame(run=self.run_id, sender="world", iteration=w.iteration, mean_p=min(1.0, max(0.0, w.mean_p())),
                         shape=w.grid.shape, p=p, vessels={v: VesselStateModel.of(w.vessels[v]) for v in self.ids},
                         rows=rec.take_rows(), ended=rec.stop_reason())
-        self._frames.append((w.iteration, self._put(keys.frame(self.run_id), msg)))
+        self._frames.append((w.iteration, self._put(keys.frame(self.run_id), msg, block=False)))
 
     def _on_snapshot_query(self, query):
         """``world/snapshot?iteration=N;vessels=v0,v1``: what speculation alternates of those
@@ -255,9 +256,15 @@ class WorldService:
         s = self.world.speculation_snapshot()
         self._snap = (s.iteration, s, {})
 
-    def _put(self, key: str, msg) -> bytes:
+    def _put(self, key: str, msg, block: bool = True) -> bytes:
+        """Publish ``msg``; returns its bytes. ``block``: wait for room in a full send
+        queue instead of dropping the message (the protocol's messages; see
+        :func:`services.zenoh_config.reliable`); a view frame is dropped instead."""
         data = to_wire(msg)
-        self.z.put(key, data)
+        if block:
+            self.z.put(key, data, congestion_control=reliable())
+        else:
+            self.z.put(key, data)
         return data
 
     def _event(self, event: str, vessel=None, key=None, reason=None, **detail) -> None:
@@ -507,7 +514,8 @@ class WorldService:
                 if now >= resend:
                     for vid in sorted({v for _, v in waiting}):
                         if vid in sent and vid in self.live and vid not in self.suspect:  # a gone token: no one hears
-                            self.z.put(*sent[vid])
+                            self.z.put(*sent[vid], congestion_control=reliable())
+                            self.timing["resent"] += 1  # each costs its round RESEND_S
                     resend = now + RESEND_S
                 try:
                     item = self.q.get(timeout=min(left, 0.1))

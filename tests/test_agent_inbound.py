@@ -12,10 +12,11 @@ from schemas.messages import RulesMsg, ScenarioReply, SharedRule, SnapshotReply,
 
 class _Session:
     def __init__(self, replies=()):
-        self.puts, self.replies = [], list(replies)
+        self.puts, self.replies, self.options = [], list(replies), {}
 
-    def put(self, key, data):
+    def put(self, key, data, **options):
         self.puts.append((key, data))
+        self.options[key] = options
 
     def get(self, *a, **kw):
         return self.replies
@@ -74,6 +75,14 @@ def test_poisoned_messages_are_rejected_and_the_org_untouched(scenario, stim_msg
     svc.handle("stimuli", to_wire(msg))  # the real one is answered, challenge echoed
     (key, data), = [p for p in s.puts if p[0] == keys.move("r1", "v0")]
     assert decode(data)["challenge"] == "ab" * 8
+    # an answer waits for room in a full send queue instead of being dropped (a dropped
+    # move costs the world a resend a second later: services/zenoh_config.py)
+    import zenoh
+
+    assert s.options[key].get("congestion_control") == zenoh.CongestionControl.BLOCK
+    svc.handle("stimuli", to_wire(msg))  # repeated by the world: the same answer, as reliably
+    assert len([p for p in s.puts if p[0] == key]) == 2
+    assert s.options[key].get("congestion_control") == zenoh.CongestionControl.BLOCK
 
 
 def test_a_garbage_snapshot_answer_is_rejected_not_fatal(scenario, stim_msg):
