@@ -88,8 +88,10 @@ __all__ = ["WorldService", "CHECKPOINT", "load_checkpoint", "ROUTER_GRACE_S"]
 log = logging.getLogger("orgsearch.world")
 
 CHECKPOINT = "checkpoint.msgpack"
-#: seconds between repeats of a phase's message to a vessel that has not answered
+#: seconds before a phase's message is repeated to a vessel that has not answered
 RESEND_S = 1.0
+#: ... doubling each time up to this (services.world_service.WorldService._collect)
+RESEND_MAX_S = 8.0
 #: seconds a vessel's token must stay gone, with the world's link up, before it coasts
 LIVE_GRACE_S = 2.0
 #: seconds the clock waits, by default, for another host's router that went missing
@@ -478,9 +480,12 @@ class WorldService:
     def _collect(self, phase: str, targets: list[str], leaves: tuple[str, ...], sent: dict) -> dict:
         """Wait until every target vessel still live has sent each of ``leaves`` for
         this phase, or the deadline; returns {(leaf, vessel): message}. What the phase
-        sent a vessel (``sent``: vessel -> (key, payload)) is sent again every
-        ``RESEND_S`` while it has not answered: a put can reach the router before a
-        just-joined agent's subscription has reached this session, and is then lost.
+        sent a vessel (``sent``: vessel -> (key, payload)) is sent again after
+        ``RESEND_S`` while it has not answered, then after twice as long each time, up to
+        ``RESEND_MAX_S``: a put can reach the router before a just-joined agent's
+        subscription has reached this session, and is then lost; a live vessel that is
+        still busy (a speculation) needs no copy a second (puts wait for room instead of
+        dropping, services.zenoh_config.reliable).
         Agents answer a repeated message with their first answer, so results do not
         depend on it; an identical repeated answer is ignored. A vessel whose token is
         gone is not sent to (no one hears it) until the token is back, then at once."""
@@ -490,7 +495,8 @@ class WorldService:
         got: dict = {}
         payloads: dict = {}
         end = time.monotonic() + self.deadline_s
-        resend = time.monotonic() + RESEND_S
+        interval = RESEND_S
+        resend = time.monotonic() + interval
         waiting = {(leaf, v) for v in targets for leaf in leaves}
         last = time.monotonic()
         try:
@@ -515,8 +521,9 @@ class WorldService:
                     for vid in sorted({v for _, v in waiting}):
                         if vid in sent and vid in self.live and vid not in self.suspect:  # a gone token: no one hears
                             self.z.put(*sent[vid], congestion_control=reliable())
-                            self.timing["resent"] += 1  # each costs its round RESEND_S
-                    resend = now + RESEND_S
+                            self.timing["resent"] += 1
+                    interval = min(2.0 * interval, RESEND_MAX_S)
+                    resend = now + interval
                 try:
                     item = self.q.get(timeout=min(left, 0.1))
                 except queue.Empty:
@@ -525,6 +532,7 @@ class WorldService:
                 if kind == "live":
                     if self._on_live(key, data) in self.live and data == zenoh.SampleKind.PUT:
                         resend = min(resend, now + 0.05)  # back (a cut link healed): send it again now
+                        interval = RESEND_S
                     continue
                 if kind == "router":
                     self._on_router(key, data)
