@@ -186,13 +186,13 @@ class Row:
     def _typed_plan(self, key: tuple, u_type: int, cv, ca, types, build):
         """The plan by content. REACT's plans hold only clusters of the inputs' type; LEARN
         and RECALL compare with every cluster of the row. A cluster of another type than
-        the inputs' cannot match them (Eq. 2 matches types), and its row of an all-Gaussian
-        plan holds zeros
-        whatever its values (A = 0 where W is false, so its m is exp(+-0) x 0 = +0): such
-        a plan is also kept under a key of the matching clusters' content alone, so a
-        change to a cluster of another type (a constraint rule merged every iteration)
-        finds it instead of building the same bits again. A plan with non-Gaussian
-        columns reads every cluster's values there, and keeps the whole content's key."""
+        the inputs' cannot match them (Eq. 2 matches types), and its row of an
+        all-Gaussian plan holds zeros whatever its values (A = 0 where W is false, so its
+        m is exp(+-0) x 0 = +0): such a plan is also kept under a key of the matching
+        clusters' content alone, so a change to a cluster of another type (a constraint
+        rule merged every iteration) finds it instead of building the same bits again. A
+        plan with non-Gaussian columns reads every cluster's values there, and keeps the
+        whole content's key."""
         match = types == u_type
         if match.all():
             return self._content_plan(key + (cv.tobytes(), ca.tobytes(), types.tobytes()), build)

@@ -17,9 +17,9 @@ Two ways to start one, same bytes in and out:
   ``org_agent`` once, so a worker starts in milliseconds instead of the ~0.3 s of a new
   interpreter importing numpy, and has run one small alternate
   (:mod:`services.worker_warmup`), so a worker inherits warm code; the job and result
-  travel over a pipe. A worker runs
-  only while its parent holds one of the host's N worker slots (N = the cores;
-  :mod:`services.worker_slots`), so the host's agent processes share one bounded pool.
+  travel over a pipe. A worker runs only while its parent holds one of the host's N
+  worker slots (N = the cores; :mod:`services.worker_slots`), so the host's agent
+  processes share one bounded pool.
 
 Why not over Zenoh: a worker lives for one job of a few tens of milliseconds and talks
 to its parent only; a pipe needs no session, no router round trip and no key space.

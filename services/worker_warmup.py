@@ -6,7 +6,7 @@ Every worker is a fresh fork of the server. A server that has only imported the
 libraries hands each worker cold code (Python 3.11 specialises a function's bytecode
 as it runs, per process) and library state that is set up on first use; each worker
 then warms them again, for one alternate only. Warmed once here, every worker inherits
-them. Measured (docs/notes-fast.md, stop 22): a 64-vessel speculation's alternate in a
+them. Measured (docs/notes-host.md, stop 22): a 64-vessel speculation's alternate in a
 forked worker 68 -> 54 ms of CPU; in-process 36 ms.
 
 Nothing of the warm-up reaches a worker's result: the alternate's world, ORG and table
@@ -34,7 +34,7 @@ _WARMED_IN: int | None = None
 
 
 def warm_up(steps: int = 3) -> float:
-    """Run one small alternate; returns its score (for a test to see that it ran)."""
+    """Run one small alternate and return its score."""
     sc = Scenario.model_validate({
         "name": "fork-server-warm-up",
         "grid": {"size_m": [4000.0, 4000.0, 195.0]},

@@ -76,9 +76,9 @@ from schemas.messages import (VIEW_ROWS, EventMsg, FilteredMsg, KnowledgeMsg, Le
                               VesselStateModel, WireError, from_wire, to_wire)
 from services import inbound, wire
 from services.inbound import Invalid
-from services.zenoh_config import reliable
 from services.runs.run_folder import (Recorder, quantize_map, scenario_area, standard_json, stop_reason,
                                       winner_properties)
+from services.zenoh_config import reliable
 from world.physics import InvalidMove
 from world.sonar import build_sonar
 from world.world import World, WorldSnapshot

@@ -12,9 +12,10 @@ ROOT = Path(__file__).resolve().parents[1]
 #: each package may import only the ones before it
 ORDER = ["schemas", "world", "org_agent", "planners", "services"]
 #: what the top of services/ may hold: the Zenoh processes and what they share
-# worker_slots: the speculation workers' host-wide pool, beside the worker itself
-SERVICES_TOP = {"__init__", "router", "world_service", "agent_service", "worker", "worker_slots", "worker_warmup", "launcher",
-                "zenoh_config", "wire", "inbound"}
+# worker_slots: the speculation workers' host-wide pool, and worker_warmup: their fork
+# server's warm-up, beside the worker itself
+SERVICES_TOP = {"__init__", "router", "world_service", "agent_service", "worker", "worker_slots", "worker_warmup",
+                "launcher", "zenoh_config", "wire", "inbound"}
 
 
 def _modules() -> dict[str, Path]:

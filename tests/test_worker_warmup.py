@@ -5,6 +5,7 @@ those of an alternate run in-process is tests/test_snapshot_shared.py's check.""
 import os
 
 from services.worker import _ForkPool
+from services.worker_warmup import report_warmed_in
 
 
 def test_workers_fork_from_a_server_that_ran_the_warm_up():
@@ -12,8 +13,6 @@ def test_workers_fork_from_a_server_that_ran_the_warm_up():
     pids = []
     for _ in range(2):
         parent, child = pool.ctx.Pipe()
-        from services.worker_warmup import report_warmed_in
-
         p = pool.ctx.Process(target=report_warmed_in, args=(child,), daemon=True)
         p.start()
         child.close()
