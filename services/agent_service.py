@@ -46,7 +46,7 @@ from schemas.messages import (DecisionModel, EventMsg, FilteredMsg, KnowledgeMsg
                               ScenarioReply, SnapshotReply, StimuliMsg, StopMsg, Tick, WireError, from_wire, to_wire)
 from services import inbound, wire
 from services.inbound import Invalid
-from services.zenoh_config import reliable
+from services.zenoh_config import put_options
 
 __all__ = ["AgentService", "AgentProcess", "Frame", "SnapshotCache", "build_frame", "fetch_scenario"]
 
@@ -159,8 +159,9 @@ class AgentService:
     serves it alone (an :class:`AgentProcess` of one vessel)."""
 
     def __init__(self, session, run: str, vessel: str, workers: str = "fork", start_timeout_s: float = 300.0,
-                 world_grace_s: float = 60.0, snapshot_timeout_s: float = 120.0):
+                 world_grace_s: float = 60.0, snapshot_timeout_s: float = 120.0, block_puts: bool = False):
         self.z = session
+        self._put_kw = put_options(block_puts)  # the answers block on a full queue (one host)
         self.run_id = run
         self.vid = vessel
         self.workers = workers
@@ -222,7 +223,7 @@ class AgentService:
 
     def _put(self, key: str, msg) -> None:
         self._out.append((key, msg))
-        self.z.put(key, to_wire(msg), congestion_control=reliable())
+        self.z.put(key, to_wire(msg), **self._put_kw)
 
     def _reject(self, key: str, r: Invalid) -> None:
         self.rejected += 1
@@ -316,7 +317,7 @@ class AgentService:
                 for k, m in last[2]:  # the world repeated itself: the same answer again
                     if m.challenge != msg.challenge:
                         m = m.model_copy(update={"challenge": msg.challenge})
-                    self.z.put(k, to_wire(m), congestion_control=reliable())
+                    self.z.put(k, to_wire(m), **self._put_kw)
                 return
             inbound.guarded(leaf, self.check, leaf, msg)
         except WireError as e:
@@ -347,7 +348,8 @@ class AgentProcess:
     A stop, the run's end or the world gone for ``world_grace_s`` ends them all."""
 
     def __init__(self, session, run: str, vessels: list[str], workers: str = "fork", start_timeout_s: float = 300.0,
-                 world_grace_s: float = 60.0, snapshot_timeout_s: float = 120.0, services: dict | None = None):
+                 world_grace_s: float = 60.0, snapshot_timeout_s: float = 120.0, services: dict | None = None,
+                 block_puts: bool = False):
         vessels = list(vessels)
         if not vessels or len(set(vessels)) != len(vessels):
             raise ValueError(f"an agent process hosts distinct vessels, not {vessels}")
@@ -357,7 +359,8 @@ class AgentProcess:
         self.q = inbound.InboundQueue()
         self.services = services or {v: AgentService(session, run, v, workers=workers,
                                                      start_timeout_s=start_timeout_s, world_grace_s=world_grace_s,
-                                                     snapshot_timeout_s=snapshot_timeout_s) for v in vessels}
+                                                     snapshot_timeout_s=snapshot_timeout_s, block_puts=block_puts)
+                                        for v in vessels}
         self.frame: Frame | None = None
         self._world_gone_at: float | None = None
 

@@ -220,6 +220,9 @@ def run_distributed(scenario, out_dir, seed: int | None = None, iterations: int 
             role_args = {r: ["--config", str(f)] for r, f in files.items() if r != "router"}
         else:
             zconf = make_config("router", listen=[endpoint], config_file=zenoh_config, cfg=cfg)
+    # with its own router every process is on this host, and its puts may block
+    # (services.zenoh_config); joined to a router that may link hosts, they may not
+    block = [] if connect else ["--block-puts"]
     scen_file = Path(tmp.name) / "scenario.json"
     scen_file.write_text(sc.model_dump_json())
     procs: dict[str, subprocess.Popen] = {} if procs_out is None else procs_out
@@ -263,14 +266,14 @@ def run_distributed(scenario, out_dir, seed: int | None = None, iterations: int 
         start("world", service_cmd("world", "--run", run, "--scenario", str(scen_file), "--sharing", sharing,
                                    "--out", str(out), "--deadline", str(deadline_s), "--checkpoint-every",
                                    str(checkpoint_every), "--connect", endpoint, "--fresh",
-                                   *(["--pace", str(pace_s)] if pace_s else []),
+                                   *(["--pace", str(pace_s)] if pace_s else []), *block,
                                    *([] if plots else ["--no-plots"]), *role_args.get("world", []), *child_cfg))
         agent_cmds, hosts = {}, {}
         for g in groups:
             role = agent_role(*g)
             hosting = ("--vessel", g[0]) if len(g) == 1 else ("--vessels", ",".join(g))
             agent_cmds[role] = service_cmd("agent", "--run", run, *hosting, "--workers", workers, "--connect",
-                                           endpoint, *role_args.get(role, []), *child_cfg)
+                                           endpoint, *block, *role_args.get(role, []), *child_cfg)
             hosts[role] = g
             start(role, agent_cmds[role])
         world, warned, restarts, died_at = procs["world"], set(), {}, {}

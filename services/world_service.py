@@ -78,7 +78,7 @@ from services import inbound, wire
 from services.inbound import Invalid
 from services.runs.run_folder import (Recorder, quantize_map, scenario_area, standard_json, stop_reason,
                                       winner_properties)
-from services.zenoh_config import reliable
+from services.zenoh_config import put_options
 from world.physics import InvalidMove
 from world.sonar import build_sonar
 from world.world import World, WorldSnapshot
@@ -113,8 +113,10 @@ def load_checkpoint(out_dir, run: str) -> dict | None:
 class WorldService:
     def __init__(self, session, run: str, scenario, out_dir, sharing: str = "map", deadline_s: float = 60.0,
                  checkpoint_every: int = 10, start_timeout_s: float = 120.0, plots: bool = True, fresh: bool = False,
-                 pace_s: float = 0.0, router_grace_s: float = ROUTER_GRACE_S):
+                 pace_s: float = 0.0, router_grace_s: float = ROUTER_GRACE_S, block_puts: bool = False):
         self.z = session
+        # the protocol's puts block on a full queue (one host: services.zenoh_config)
+        self._put_kw = put_options(block_puts)
         self.run_id = run
         self.sc = scenario
         self.out = Path(out_dir)
@@ -221,7 +223,7 @@ class WorldService:
         msg = ViewFrame(run=self.run_id, sender="world", iteration=w.iteration, mean_p=min(1.0, max(0.0, w.mean_p())),
                         shape=w.grid.shape, p=p, vessels={v: VesselStateModel.of(w.vessels[v]) for v in self.ids},
                         rows=rec.take_rows(), ended=rec.stop_reason())
-        self._frames.append((w.iteration, self._put(keys.frame(self.run_id), msg, block=False)))
+        self._frames.append((w.iteration, self._put(keys.frame(self.run_id), msg, protocol=False)))
 
     def _on_snapshot_query(self, query):
         """``world/snapshot?iteration=N;vessels=v0,v1``: what speculation alternates of those
@@ -258,15 +260,11 @@ class WorldService:
         s = self.world.speculation_snapshot()
         self._snap = (s.iteration, s, {})
 
-    def _put(self, key: str, msg, block: bool = True) -> bytes:
-        """Publish ``msg``; returns its bytes. ``block``: wait for room in a full send
-        queue instead of dropping the message (the protocol's messages; see
-        :func:`services.zenoh_config.reliable`); a view frame is dropped instead."""
+    def _put(self, key: str, msg, protocol: bool = True) -> bytes:
+        """Publish ``msg``; returns its bytes. A message of the protocol goes with the
+        run's put options (``block_puts``); a view frame may always be dropped."""
         data = to_wire(msg)
-        if block:
-            self.z.put(key, data, congestion_control=reliable())
-        else:
-            self.z.put(key, data)
+        self.z.put(key, data, **(self._put_kw if protocol else {}))
         return data
 
     def _event(self, event: str, vessel=None, key=None, reason=None, **detail) -> None:
@@ -483,9 +481,9 @@ class WorldService:
         sent a vessel (``sent``: vessel -> (key, payload)) is sent again after
         ``RESEND_S`` while it has not answered, then after twice as long each time, up to
         ``RESEND_MAX_S``: a put can reach the router before a just-joined agent's
-        subscription has reached this session, and is then lost; a live vessel that is
-        still busy (a speculation) needs no copy a second (puts wait for room instead of
-        dropping, services.zenoh_config.reliable).
+        subscription has reached this session, and is then lost, or a send queue
+        overflows (services.zenoh_config); a live vessel that is only busy (a speculation)
+        needs no copy a second.
         Agents answer a repeated message with their first answer, so results do not
         depend on it; an identical repeated answer is ignored. A vessel whose token is
         gone is not sent to (no one hears it) until the token is back, then at once."""
@@ -520,7 +518,7 @@ class WorldService:
                 if now >= resend:
                     for vid in sorted({v for _, v in waiting}):
                         if vid in sent and vid in self.live and vid not in self.suspect:  # a gone token: no one hears
-                            self.z.put(*sent[vid], congestion_control=reliable())
+                            self.z.put(*sent[vid], **self._put_kw)
                             self.timing["resent"] += 1
                     interval = min(2.0 * interval, RESEND_MAX_S)
                     resend = now + interval

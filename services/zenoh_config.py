@@ -13,16 +13,16 @@ necessary here.
 - shared memory off: every payload goes over the link, so a long-lived router keeps no
   shared-memory segments of clients that came and went (its RSS and open files stay
   flat; loopback TCP is fast enough for these payloads).
-- the protocol's messages (stimuli, filtered states, rules, moves, learned, knowledge,
-  and their resends) are put with :func:`reliable` congestion control: a full send
-  queue makes the put wait instead of dropping the message. Zenoh's default for a put
-  drops it after 1 ms (50 ms for a message split into fragments, as a vessel's stimuli
-  are): with 64 vessels the world's burst of 64 stimuli overran the queues toward the
-  agent processes every few iterations, and each lost message cost a whole RESEND_S
-  (1 s) of waiting (docs/notes-fast.md, stop 22). A blocked put waits at most until
-  the link closes (``transport/link/tx/queue/congestion_control/block/wait_before_close``,
-  5 s, or the 2 s lease of a frozen peer). The view's frames keep the default: a slow
-  view drops frames and does not hold up the run.
+- on one host, the protocol's puts may block (:func:`put_options`, the services'
+  ``--block-puts``, which the launcher sets when it starts its own router): a full send
+  queue makes a put wait instead of dropping the message. Zenoh's default for a put
+  drops it after 1 ms (50 ms for a message split into fragments, as a vessel's 80 kB
+  stimuli are): with 64 vessels the world's burst of stimuli overran the queues toward
+  the agent processes every few iterations, and each lost message held its round up by
+  the world's 1 s resend (docs/notes-host.md, stop 22). A blocked put waits until there
+  is room or the link closes; across a cut between hosts that back-pressure reached the
+  world's own link and closed it (tests/test_services_hosts.py), so routers linked
+  across hosts keep the default, and the resend recovers what is dropped.
 
 Credentials, access control and TLS come in a configuration file (``--config``, made
 by ``orgsearch services keys``); the flags are applied on top of it.
@@ -36,7 +36,7 @@ import argparse
 import json
 import os
 
-__all__ = ["add_zenoh_args", "make_config", "config_from_args", "ENV_ZENOH", "reliable"]
+__all__ = ["add_zenoh_args", "make_config", "config_from_args", "ENV_ZENOH", "put_options"]
 
 #: environment variable -> flag
 ENV_ZENOH = {"ORGSEARCH_MODE": "--mode", "ORGSEARCH_CONNECT": "--connect", "ORGSEARCH_LISTEN": "--listen",
@@ -64,11 +64,14 @@ def add_zenoh_args(p: argparse.ArgumentParser, default_mode: str = "client") -> 
                    help="any configuration key, VALUE in JSON5, e.g. --cfg 'transport/link/tx/lease:5000'")
 
 
-def reliable():
-    """The congestion control of the protocol's puts: BLOCK (module docstring)."""
+def put_options(block: bool) -> dict:
+    """Keyword arguments of a protocol message's put: blocking congestion control on one
+    host (``block``), Zenoh's default (drop) otherwise (module docstring)."""
+    if not block:
+        return {}
     import zenoh
 
-    return zenoh.CongestionControl.BLOCK
+    return {"congestion_control": zenoh.CongestionControl.BLOCK}
 
 
 def make_config(mode: str = "client", connect: list[str] | None = None, listen: list[str] | None = None,

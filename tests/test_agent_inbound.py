@@ -30,12 +30,12 @@ class _Reply:
         self.ok = _P(data)
 
 
-def _agent(scenario, session):
+def _agent(scenario, session, **kw):
     from services.agent_service import AgentService
     from world.fleet import with_vessels
 
     sc = with_vessels(scenario, 2)
-    svc = AgentService(session, "r1", "v0", workers="inproc", snapshot_timeout_s=0.5)
+    svc = AgentService(session, "r1", "v0", workers="inproc", snapshot_timeout_s=0.5, **kw)
     svc._build(ScenarioReply(run="r1", sender="world", iteration=0, scenario=sc.model_dump(mode="json"),
                              sharing="map", seed=0, iterations=10, vessels=["v0", "v1"], checkpoint_every=10))
     return svc
@@ -75,14 +75,25 @@ def test_poisoned_messages_are_rejected_and_the_org_untouched(scenario, stim_msg
     svc.handle("stimuli", to_wire(msg))  # the real one is answered, challenge echoed
     (key, data), = [p for p in s.puts if p[0] == keys.move("r1", "v0")]
     assert decode(data)["challenge"] == "ab" * 8
-    # an answer waits for room in a full send queue instead of being dropped (a dropped
-    # move costs the world a resend a second later: services/zenoh_config.py)
+
+
+@pytest.mark.parametrize("block", [False, True])
+def test_answers_block_on_a_full_queue_only_with_block_puts(scenario, stim_msg, block):
+    """With ``block_puts`` (one host) an answer, and its repeat, waits for room in a full
+    send queue instead of being dropped (services/zenoh_config.py); without, zenoh's
+    default (drop)."""
     import zenoh
 
-    assert s.options[key].get("congestion_control") == zenoh.CongestionControl.BLOCK
-    svc.handle("stimuli", to_wire(msg))  # repeated by the world: the same answer, as reliably
-    assert len([p for p in s.puts if p[0] == key]) == 2
-    assert s.options[key].get("congestion_control") == zenoh.CongestionControl.BLOCK
+    msg, _ = stim_msg
+    s = _Session()
+    svc = _agent(scenario, s, block_puts=block)
+    want = {"congestion_control": zenoh.CongestionControl.BLOCK} if block else {}
+    svc.handle("stimuli", to_wire(msg))
+    key = keys.move("r1", "v0")
+    assert s.options[key] == want
+    s.options.clear()
+    svc.handle("stimuli", to_wire(msg))  # repeated by the world: the same answer, the same way
+    assert len([p for p in s.puts if p[0] == key]) == 2 and s.options[key] == want
 
 
 def test_a_garbage_snapshot_answer_is_rejected_not_fatal(scenario, stim_msg):

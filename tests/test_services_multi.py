@@ -32,7 +32,10 @@ def test_one_process_of_four_vessels_writes_the_run_of_four_processes(tmp_path):
 
     sc, _ = scenario_file(tmp_path, 4, 8)
     sc.speculation.steps, sc.speculation.margin, sc.speculation.margin_abs = 3, 0.0, 0.0  # speculation adopts
-    one = run_distributed(sc.model_copy(deep=True), tmp_path / "one", plots=False, agent_processes=1)
+    procs: dict = {}
+    one = run_distributed(sc.model_copy(deep=True), tmp_path / "one", plots=False, agent_processes=1, procs_out=procs)
+    # its own router: every process on this host, the protocol's puts may block
+    assert set(procs) == {"world", "agent-v0.v1.v2.v3"} and all("--block-puts" in p.args for p in procs.values())
     four = run_distributed(sc.model_copy(deep=True), tmp_path / "four", plots=False, agent_processes=4)
     assert comparable(one) == comparable(four)
     assert one["agents"] == 4 and one["iterations"] == 8
@@ -68,6 +71,7 @@ def test_killing_a_process_coasts_exactly_its_vessels_and_the_launcher_restart_r
         t.start()
         wait_for(ticks, lambda t: t[1].phase == "stimuli" and t[1].iteration >= 6, timeout=120)
         assert set(procs) >= {"world", "agent-v0.v1", "agent-v2.v3"} and "agent-v0" not in procs
+        assert not any("--block-puts" in p.args for p in procs.values())  # a router that may link hosts
         victim = procs["agent-v0.v1"]
         victim.send_signal(signal.SIGKILL)
         gone = wait_for(ticks, lambda t: t[1].phase == "stimuli" and not {"v0", "v1"} & set(t[1].live), timeout=30)

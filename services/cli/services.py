@@ -37,6 +37,11 @@ ENV = {
 }
 
 
+#: the services' --block-puts (services.zenoh_config)
+_BLOCK_HELP = ("a full send queue makes a protocol message's put wait instead of dropping it: for one host, "
+               "where no link between routers can be cut (the launcher sets it with its own router)")
+
+
 def _env(name: str, default=None, cast=str):
     v = os.environ.get(name)
     return cast(v) if v not in (None, "") else default
@@ -92,7 +97,7 @@ def cmd_world(args) -> int:
             svc = WorldService(session, args.run, sc, args.out, sharing=args.sharing, deadline_s=args.deadline,
                                checkpoint_every=args.checkpoint_every, start_timeout_s=args.start_timeout,
                                plots=not args.no_plots, fresh=args.fresh, pace_s=args.pace,
-                               router_grace_s=args.router_grace)
+                               router_grace_s=args.router_grace, block_puts=args.block_puts)
             s = svc.run()
         logging.getLogger("orgsearch.world").info("run %s done: mean P_ND %.4f -> %.4f", args.run,
                                                   s["mean_p_initial"], s["mean_p_final"])
@@ -120,7 +125,8 @@ def cmd_agent(args) -> int:
     try:
         with zenoh.open(config_from_args(args)) as session:
             return AgentProcess(session, args.run, vessels, workers=args.workers,
-                                start_timeout_s=args.start_timeout, world_grace_s=args.world_grace).run()
+                                start_timeout_s=args.start_timeout, world_grace_s=args.world_grace,
+                                block_puts=args.block_puts).run()
     except KeyboardInterrupt:
         return 130
 
@@ -211,6 +217,7 @@ def add_subcommands(sub) -> None:
     w.add_argument("--pace", type=float, default=0.0, help="minimum seconds per iteration (demos, tests)")
     w.add_argument("--no-plots", action="store_true")
     w.add_argument("--fresh", action="store_true", help="ignore a checkpoint of this run in --out")
+    w.add_argument("--block-puts", action="store_true", help=_BLOCK_HELP)
     add_zenoh_args(w)
     w.set_defaults(func=cmd_world)
 
@@ -225,6 +232,7 @@ def add_subcommands(sub) -> None:
     a.add_argument("--start-timeout", type=float, default=300.0, help="seconds to wait for the world service")
     a.add_argument("--world-grace", type=float, default=_env("ORGSEARCH_WORLD_GRACE", 60.0, float),
                    help="leave when the world's token has been gone this many seconds (default 60)")
+    a.add_argument("--block-puts", action="store_true", help=_BLOCK_HELP)
     add_zenoh_args(a)
     a.set_defaults(func=cmd_agent)
 
