@@ -83,3 +83,43 @@ def test_stop_reaches_every_agent_and_agents_leave_when_the_world_is_gone(tmp_pa
     finally:
         c.close()
     assert "the world has been gone" in c.log("agent2-v0")
+
+
+def test_a_frozen_agent_under_blocking_puts_coasts_and_rejoins_and_the_world_keeps_its_link(tmp_path):
+    """With --block-puts (one host: services/zenoh_config.py) an agent process frozen
+    (SIGSTOP) for 6 s stops reading, and the world's puts to it may wait for room. The
+    lease (2 s) closes the frozen process's link, so nothing waits longer: the world
+    keeps its own link, coasts the frozen vessel once its token has been gone 2 s, and
+    takes it back when the process runs again (SIGCONT) and reconnects; the other vessel
+    is never gone."""
+    import signal
+
+    sc, f = scenario_file(tmp_path, 2, 40)
+    out = tmp_path / "run"
+    c = Cluster(tmp_path, run="chaos4", vessels=["v0", "v1"])
+    try:
+        c.router()
+        s = c.session("viewer")
+        ticks = subscribe(s, keys.tick(c.run), lambda d: from_wire(Tick, d))
+        c.world(f, out, "--pace", "0.15", "--deadline", "60", "--block-puts")
+        c.agent("v0", None, "--block-puts")
+        c.agent("v1", None, "--block-puts")
+        wait_for(ticks, lambda t: t[1].phase == "stimuli" and t[1].iteration >= 5, timeout=120)
+        victim = c.procs["agent-v1"]
+        victim.send_signal(signal.SIGSTOP)
+        try:
+            time.sleep(6.0)
+        finally:
+            victim.send_signal(signal.SIGCONT)
+        assert c.procs["world"].wait(timeout=180) == 0, c.log("world")[-3000:]
+    finally:
+        c.close()
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["iterations"] == 40
+    events = [json.loads(line) for line in (out / "events.jsonl").read_text().splitlines()]
+    names = [e["event"] for e in events]
+    assert "link_lost" not in names, names
+    gone = [e["vessel"] for e in events if e["event"] == "vessel_gone"]
+    back = [e["vessel"] for e in events if e["event"] == "vessel_rejoined"]
+    assert gone == ["v1"] and back == ["v1"], names
+    assert summary["coasted_iterations"]["v0"] == [] and summary["coasted_iterations"]["v1"]
