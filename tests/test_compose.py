@@ -112,3 +112,22 @@ def test_docker_compose_accepts_the_file():
     r = subprocess.run(["docker-compose", "-f", str(COMPOSE), "config", "--services"], capture_output=True,
                        text=True, check=True)
     assert set(r.stdout.split()) == set(_services())
+
+
+def test_block_puts_is_off_by_default_and_set_by_its_variable(monkeypatch):
+    """`services world` and `services agent` take --block-puts, or ORGSEARCH_BLOCK_PUTS
+    (1 / true / yes / on) for a one-host deployment configured by variables."""
+    from services.cli import build_parser
+
+    cmds = (["services", "world", "--run", "r", "--scenario", "paper-fig15", "--out", "o"],
+            ["services", "agent", "--run", "r", "--vessel", "v0"])
+    for value, want in ((None, False), ("1", True), ("TRUE", True), ("on", True), ("0", False), ("no", False)):
+        if value is None:
+            monkeypatch.delenv("ORGSEARCH_BLOCK_PUTS", raising=False)
+        else:
+            monkeypatch.setenv("ORGSEARCH_BLOCK_PUTS", value)
+        for cmd in cmds:
+            assert build_parser().parse_args(cmd).block_puts is want, (value, cmd[1])
+    monkeypatch.delenv("ORGSEARCH_BLOCK_PUTS")
+    for cmd in cmds:
+        assert build_parser().parse_args([*cmd, "--block-puts"]).block_puts is True

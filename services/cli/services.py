@@ -33,6 +33,7 @@ ENV = {
     "ORGSEARCH_VESSELS": ("agent", "--vessels"),
     "ORGSEARCH_WORKERS": ("agent", "--workers"),
     "ORGSEARCH_WORLD_GRACE": ("agent", "--world-grace"),
+    "ORGSEARCH_BLOCK_PUTS": ("world agent", "--block-puts"),
     **{k: ("router world agent", v) for k, v in ENV_ZENOH.items()},
 }
 
@@ -40,6 +41,11 @@ ENV = {
 #: the services' --block-puts (services.zenoh_config)
 _BLOCK_HELP = ("a full send queue makes a protocol message's put wait instead of dropping it: for one host, "
                "where no link between routers can be cut (the launcher sets it with its own router)")
+
+
+def _flag(value: str) -> bool:
+    """An environment variable as a switch: 1, true, yes or on (any case) is on."""
+    return value.strip().lower() in ("1", "true", "yes", "on")
 
 
 def _env(name: str, default=None, cast=str):
@@ -217,7 +223,8 @@ def add_subcommands(sub) -> None:
     w.add_argument("--pace", type=float, default=0.0, help="minimum seconds per iteration (demos, tests)")
     w.add_argument("--no-plots", action="store_true")
     w.add_argument("--fresh", action="store_true", help="ignore a checkpoint of this run in --out")
-    w.add_argument("--block-puts", action="store_true", help=_BLOCK_HELP)
+    w.add_argument("--block-puts", action="store_true", default=_env("ORGSEARCH_BLOCK_PUTS", False, _flag),
+                   help=_BLOCK_HELP)
     add_zenoh_args(w)
     w.set_defaults(func=cmd_world)
 
@@ -232,7 +239,8 @@ def add_subcommands(sub) -> None:
     a.add_argument("--start-timeout", type=float, default=300.0, help="seconds to wait for the world service")
     a.add_argument("--world-grace", type=float, default=_env("ORGSEARCH_WORLD_GRACE", 60.0, float),
                    help="leave when the world's token has been gone this many seconds (default 60)")
-    a.add_argument("--block-puts", action="store_true", help=_BLOCK_HELP)
+    a.add_argument("--block-puts", action="store_true", default=_env("ORGSEARCH_BLOCK_PUTS", False, _flag),
+                   help=_BLOCK_HELP)
     add_zenoh_args(a)
     a.set_defaults(func=cmd_agent)
 
