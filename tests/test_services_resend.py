@@ -25,8 +25,8 @@ def test_the_world_backs_off_its_resends_to_a_silent_live_vessel(tmp_path):
         c.router()
         s = c.session()
         arrivals: queue.Queue = queue.Queue()
-        s.declare_subscriber(keys.stimuli(RUN, "v0"),
-                             lambda smp: arrivals.put((time.monotonic(), from_wire(StimuliMsg, smp.payload.to_bytes()))))
+        s.declare_subscriber(keys.stimuli(RUN, "v0"), lambda smp: arrivals.put(
+            (time.monotonic(), from_wire(StimuliMsg, smp.payload.to_bytes()))))
         tokens = [s.liveliness().declare_token(keys.alive(RUN, v)) for v in ("v0", "v1")]  # noqa: F841 (kept alive)
         c.world(f, tmp_path / "run", "--deadline", "120")
         t0, first = arrivals.get(timeout=60)

@@ -6,8 +6,8 @@ recording), the decisions (the slowest vessel's decision and learning in each ro
 less the slowest speculation), messaging (each answer round's wall time less that
 slowest vessel's work) and speculation (the slowest vessel's speculation time per
 iteration); the messages the world sent again because no answer came within a second
-(each holds its round up by that second); the total including start-up, the number of agent processes
-(``--agent-processes N``, default: as many as cores) and the peak memory: the sum of
+(each holds its round up by that second); the total including start-up, the number of
+agent processes (``--agent-processes N``, default: as many as cores) and the peak memory: the sum of
 the peak resident sets (``VmHWM`` of ``/proc/PID/status``) of the long-lived processes (the
 world, the agent processes and their children: the fork server and multiprocessing's
 resource tracker), sampled every 0.2 s while they run; and apart, the speculation
@@ -196,7 +196,8 @@ def system_bench(iterations: int | None = None, fleet=(1, 3, 8), scenario: str =
                 f"world {_share(t, t.get('world_compute_s', 0.0))}, "
                 f"decisions {_share(t, t.get('agent_compute_s', 0.0) - t.get('speculation_s', 0.0))}, "
                 f"messaging {t['messaging_share']:5.1%}, speculation {t['speculation_share']:5.1%}, "
-                f"messages resent {t.get('resent', 0)}, run {t['wall_s']:5.1f} s, total with start-up {total:5.1f} s, t90 {s['t90']}, "
+                f"messages resent {t.get('resent', 0)}, run {t['wall_s']:5.1f} s, "
+                f"total with start-up {total:5.1f} s, t90 {s['t90']}, "
                 f"peak RSS {rss.total_mb:5.0f} MB over {rss.long_lived} long-lived processes "
                 f"(+{len(rss.workers)} workers seen, each at most {max(rss.workers, default=0) / 1024:.0f} MB)")
             if due and "snapshot_bytes" in t:

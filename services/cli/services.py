@@ -38,9 +38,9 @@ ENV = {
 }
 
 
-#: the services' --block-puts (services.zenoh_config)
-_BLOCK_HELP = ("a full send queue makes a protocol message's put wait instead of dropping it: for one host, "
-               "where no link between routers can be cut (the launcher sets it with its own router)")
+def _env(name: str, default=None, cast=str):
+    v = os.environ.get(name)
+    return cast(v) if v not in (None, "") else default
 
 
 def _flag(value: str) -> bool:
@@ -48,9 +48,11 @@ def _flag(value: str) -> bool:
     return value.strip().lower() in ("1", "true", "yes", "on")
 
 
-def _env(name: str, default=None, cast=str):
-    v = os.environ.get(name)
-    return cast(v) if v not in (None, "") else default
+def _add_block_puts(p) -> None:
+    """``--block-puts`` (or ORGSEARCH_BLOCK_PUTS) of the world and the agents (services.zenoh_config)."""
+    p.add_argument("--block-puts", action="store_true", default=_env("ORGSEARCH_BLOCK_PUTS", False, _flag),
+                   help="a full send queue makes a protocol message's put wait instead of dropping it: for one "
+                        "host, where no link between routers can be cut (the launcher sets it with its own router)")
 
 
 def _setup(args) -> None:
@@ -223,8 +225,7 @@ def add_subcommands(sub) -> None:
     w.add_argument("--pace", type=float, default=0.0, help="minimum seconds per iteration (demos, tests)")
     w.add_argument("--no-plots", action="store_true")
     w.add_argument("--fresh", action="store_true", help="ignore a checkpoint of this run in --out")
-    w.add_argument("--block-puts", action="store_true", default=_env("ORGSEARCH_BLOCK_PUTS", False, _flag),
-                   help=_BLOCK_HELP)
+    _add_block_puts(w)
     add_zenoh_args(w)
     w.set_defaults(func=cmd_world)
 
@@ -239,8 +240,7 @@ def add_subcommands(sub) -> None:
     a.add_argument("--start-timeout", type=float, default=300.0, help="seconds to wait for the world service")
     a.add_argument("--world-grace", type=float, default=_env("ORGSEARCH_WORLD_GRACE", 60.0, float),
                    help="leave when the world's token has been gone this many seconds (default 60)")
-    a.add_argument("--block-puts", action="store_true", default=_env("ORGSEARCH_BLOCK_PUTS", False, _flag),
-                   help=_BLOCK_HELP)
+    _add_block_puts(a)
     add_zenoh_args(a)
     a.set_defaults(func=cmd_agent)
 
