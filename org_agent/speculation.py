@@ -18,7 +18,8 @@ with the ``world`` library. An alternate differs by one experiment:
 Score = the total P_ND reduction over the N steps on the map the vessel senses, new
 cells included. An alternate is adopted only when it beats the unchanged ORG by a real
 margin, ``score > base (1 + margin) + margin_abs`` (docs/notes-search.md: below a few
-percent the difference is noise of the horizon, and adopting on it made the ORG drift);
+percent the difference is noise of the horizon, and adopting on it made the ORG drift;
+below three cells' worth of P_ND it is noise of a vessel in searched water, section 26);
 then the ORG takes its knowledge and parameters (never its position: speculation does
 not move the real vessel) and, for a parameter experiment, LEARNs the internal rule
 condition = the value, effect PROB' = SMALL_NEG.

@@ -318,8 +318,11 @@ class SpeculationSpec(_Model):
     #: an alternate is adopted only if its score beats the unchanged ORG's by this share
     #: (20 %: gains of 5-20 % over the horizon did not last, docs/notes-search.md)
     margin: float = Field(0.2, ge=0)
-    #: ... and by this much P_ND (summed over cells) besides
-    margin_abs: float = Field(0.05, ge=0)
+    #: ... and by this much P_ND (summed over cells) besides: three cells' worth, about
+    #: what one step of the sonar's sweep clears (W x step / cell area is 2.4-4 cells in
+    #: the bench's scenarios). Below it a win is noise of a vessel in searched water, and
+    #: adopting it cost whole runs (docs/notes-search.md section 26; 0.05 before)
+    margin_abs: float = Field(3.0, ge=0)
     param_experiments: bool = True
     new_rules: bool = True
     #: experiments that move one condition value of an existing rule (section VII.D)

@@ -113,20 +113,32 @@ def test_experiments_are_new_and_seeded(setup):
 
 def test_never_adopts_within_the_margin(setup):
     """Adopted only if score > base (1 + margin) + margin_abs: by hand at base 10 with the
-    defaults (20 %, 0.05), the bar is 12.05; at 5 % it would be 10.55."""
+    defaults (20 %, 3 cells of P_ND), the bar is 15; at 5 % it would be 13.5."""
     sc, w, org = setup
-    assert sc.speculation.margin == 0.2 and sc.speculation.margin_abs == 0.05
-    for alt, adopted in ((11.0, None), (12.05, None), (12.0501, 1)):
+    assert sc.speculation.margin == 0.2 and sc.speculation.margin_abs == 3.0
+    for alt, adopted in ((12.05, None), (15.0, None), (15.0001, 1)):
         o = copy.deepcopy(org)
         entry = speculate(o, w.snapshot(), "map", _fixed_runner([10.0, alt, 1.0], o))
-        assert entry["needed"] == pytest.approx(12.05)
+        assert entry["needed"] == pytest.approx(15.0)
         assert entry["adopted"] == adopted, alt
         assert o.alternates_adopted == (0 if adopted is None else 1)
     o = copy.deepcopy(org)
     o.scenario = sc.model_copy(deep=True)
     o.scenario.speculation.margin = 0.05
-    entry = speculate(o, w.snapshot(), "map", _fixed_runner([10.0, 10.5501, 1.0], o))
-    assert entry["needed"] == pytest.approx(10.55) and entry["adopted"] == 1
+    entry = speculate(o, w.snapshot(), "map", _fixed_runner([10.0, 13.5001, 1.0], o))
+    assert entry["needed"] == pytest.approx(13.5) and entry["adopted"] == 1
+
+
+def test_a_vessel_in_searched_water_does_not_adopt_a_few_cells_gain(setup):
+    """The two adoptions that cost random-59 and random-45 their runs (docs/notes-search.md
+    section 26): base 0.43 against 0.58, and 0.0 against 2.16. Their bars with the
+    defaults are 0.43 x 1.2 + 3 = 3.516 and 3.0, so neither is adopted."""
+    sc, w, org = setup
+    for base, alt, bar in ((0.43, 0.58, 3.516), (0.0, 2.16, 3.0)):
+        o = copy.deepcopy(org)
+        entry = speculate(o, w.snapshot(), "map", _fixed_runner([base, alt, alt], o))
+        assert entry["needed"] == pytest.approx(bar)
+        assert entry["adopted"] is None and o.alternates_adopted == 0
 
 
 def test_an_adopted_rule_experiment_is_in_the_rule_base_and_fires_later(setup):
