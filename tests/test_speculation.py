@@ -130,9 +130,10 @@ def test_never_adopts_within_the_margin(setup):
 
 
 def test_a_vessel_in_searched_water_does_not_adopt_a_few_cells_gain(setup):
-    """The two adoptions that cost random-59 and random-45 their runs (docs/notes-search.md
-    section 26): base 0.43 against 0.58, and 0.0 against 2.16. Their bars with the
-    defaults are 0.43 x 1.2 + 3 = 3.516 and 3.0, so neither is adopted."""
+    """Two adoptions of the runs they cost (docs/notes-search.md section 26): random-59's
+    first, base 0.43 against 0.58, and random-45's last, 0.0 against 2.16. Their bars with
+    the defaults are 0.43 x 1.2 + 3 = 3.516 and 3.0, so neither is adopted (with the old
+    0.05 both were)."""
     sc, w, org = setup
     for base, alt, bar in ((0.43, 0.58, 3.516), (0.0, 2.16, 3.0)):
         o = copy.deepcopy(org)
