@@ -76,14 +76,24 @@ def test_adopts_only_a_better_alternate(setup):
 
 
 def test_adopting_a_parameter_learns_an_internal_rule(setup):
+    """Speculation.m's rule on adopting a parameter: condition NUM_OBJECTS = the value won,
+    effect PROB' = SMALL_NEG (-0.25), both INTERNAL | REACTIVE, learned at the snapshot's
+    iteration; each adoption counts."""
     sc, w, org = setup
-    entry = speculate(org, w.snapshot(), "map", _fixed_runner([1.0, 5.0, 2.0], org))
+    snap = w.snapshot()
+    entry = speculate(org, snap, "map", _fixed_runner([1.0, 5.0, 2.0], org))
     assert entry["adopted"] == 1 and org.alternates_adopted == 1
     value = entry["experiments"][0]["value"]
     assert org.num_objects == int(value)
     rules = [mo for mo in org.core.rows["rt"].items if mo.condition.type == INTERNAL | REACTIVE
              and mo.condition.has(P.NUM_OBJECTS)]
     assert rules and rules[-1].effect.get(P.DPROB) == pytest.approx(-0.25)
+    rule = rules[-1]
+    assert rule.condition.get(P.NUM_OBJECTS) == pytest.approx(value)
+    assert rule.effect.type == INTERNAL | REACTIVE and rule.origin == "speculation"
+    assert rule.last_iter == snap.iteration
+    speculate(org, snap, "map", _fixed_runner([1.0, 5.0, 2.0], org))
+    assert org.alternates_adopted == 2
 
 
 def test_experiments_are_new_and_seeded(setup):
@@ -220,3 +230,62 @@ def test_a_modify_experiment_moves_one_condition_of_one_existing_rule(setup):
     for j, mo in enumerate(row.items):
         if j != k:
             assert np.allclose(rt["items"][j]["condition"]["values"], mo.condition.values)
+
+
+def test_a_speculation_is_counted_and_an_adoption_leaves_its_events(setup):
+    """What the run folder reports of a speculation: every one counts in ``speculations``
+    (summary.json), its entry names the iteration and the scores, the unchanged ORG is
+    the first job (kind ``none``), and an adoption adds one ``adopted`` event to the
+    history for each slot whose cluster changed (here the one new rule)."""
+    sc, w, org = setup
+    from org_agent.memory import _mo_from_state
+
+    kinds = []
+
+    def rule_wins(jobs):
+        kinds.append([j.experiment.kind for j in jobs])
+        out = []
+        for j in jobs:
+            if j.experiment.kind == "rule":
+                alt = copy.deepcopy(org)
+                alt.core.learn(_mo_from_state(j.experiment.rule), w.iteration)
+                out.append(SpecResult(20.0, alt.knowledge(), j.experiment))
+            else:
+                out.append(SpecResult(10.0, copy.deepcopy(org.knowledge()), j.experiment))
+        return out
+
+    n0, h0 = org.speculations, len(org.core.history)
+    snap = w.snapshot()
+    entry = speculate(org, snap, "map", _fixed_runner([5.0, 1.0, 2.0], org))
+    assert org.speculations == n0 + 1
+    assert entry["iteration"] == snap.iteration and entry["scores"] == [5.0, 1.0, 2.0]
+    assert entry["adopted"] is None and len(org.core.history) == h0
+    entry = speculate(org, snap, "map", rule_wins)
+    assert org.speculations == n0 + 2 and kinds[0][0] == "none"
+    assert entry["scores"][0] == 10.0 and entry["adopted"] is not None
+    rt = org.core.rows["rt"]
+    new = [j for j, mo in enumerate(rt.items) if mo.origin == "speculation"]
+    ev = [e for e in org.core.history[h0:] if e["event"] == "adopted"]
+    assert len(new) == 1
+    assert [(e["row"], e["slot"], e["cluster"]) for e in ev] == [("rt", new[0], rt.ids[new[0]])]
+    assert ev[0]["iteration"] == snap.iteration and ev[0]["origin"] == "speculation"
+    assert ev[0]["m"] == 0.0 and ev[0]["t_e"] == round(rt.t_e, 6) and entry["vessel"] == org.vessel_id
+
+
+def test_the_speculation_entry_says_why_it_skipped_and_what_the_alternates_cost(setup):
+    """speculation.jsonl: with no experiment to try the entry says so and has no scores;
+    otherwise it carries each alternate's CPU seconds to the microsecond."""
+    sc, w, org = setup
+    o = copy.deepcopy(org)
+    o.scenario = sc.model_copy(deep=True)
+    o.scenario.speculation.param_experiments = o.scenario.speculation.new_rules = False
+    entry = speculate(o, w.snapshot(), "map", _fixed_runner([1.0], o))
+    assert entry["skipped"] == "no new experiment" and entry["scores"] == [] and entry["adopted"] is None
+    assert o.speculations == org.speculations
+
+    def timed(jobs):
+        return [SpecResult(1.0, copy.deepcopy(org.knowledge()), j.experiment, cpu_s=0.1234567 * (k + 1))
+                for k, j in enumerate(jobs)]
+
+    entry = speculate(copy.deepcopy(org), w.snapshot(), "map", timed)
+    assert entry["alternates_cpu_s"] == [0.123457, 0.246913, 0.37037]
