@@ -66,6 +66,27 @@ def _fixed_runner(scores, org):
     return run
 
 
+def _rule_wins_runner(org, w, kinds=None):
+    """A runner in which the rule alternate wins (20 against 10): its clone learns the
+    rule, as run_alternate does; ``kinds`` collects each call's job kinds."""
+    from org_agent.memory import _mo_from_state
+
+    def run(jobs):
+        if kinds is not None:
+            kinds.append([j.experiment.kind for j in jobs])
+        out = []
+        for j in jobs:
+            if j.experiment.kind == "rule":
+                alt = copy.deepcopy(org)
+                alt.core.learn(_mo_from_state(j.experiment.rule), w.iteration)
+                out.append(SpecResult(20.0, alt.knowledge(), j.experiment))
+            else:
+                out.append(SpecResult(10.0, copy.deepcopy(org.knowledge()), j.experiment))
+        return out
+
+    return run
+
+
 def test_adopts_only_a_better_alternate(setup):
     sc, w, org = setup
     n0 = org.num_objects
@@ -158,18 +179,7 @@ def test_an_adopted_rule_experiment_is_in_the_rule_base_and_fires_later(setup):
     sc, w, org = setup
     from org_agent.memory import _mo_from_state
 
-    def rule_wins(jobs):
-        out = []
-        for j in jobs:
-            if j.experiment.kind == "rule":  # what run_alternate does: the clone learns the rule
-                alt = copy.deepcopy(org)
-                alt.core.learn(_mo_from_state(j.experiment.rule), w.iteration)
-                out.append(SpecResult(20.0, alt.knowledge(), j.experiment))
-            else:
-                out.append(SpecResult(10.0, copy.deepcopy(org.knowledge()), j.experiment))
-        return out
-
-    entry = speculate(org, w.snapshot(), "map", rule_wins)
+    entry = speculate(org, w.snapshot(), "map", _rule_wins_runner(org, w))
     k = entry["adopted"]
     assert entry["experiments"][k - 1]["kind"] == "rule"
     new = [(cid, mo) for cid, mo in zip(org.core.rows["rt"].ids, org.core.rows["rt"].items)
@@ -238,29 +248,14 @@ def test_a_speculation_is_counted_and_an_adoption_leaves_its_events(setup):
     the first job (kind ``none``), and an adoption adds one ``adopted`` event to the
     history for each slot whose cluster changed (here the one new rule)."""
     sc, w, org = setup
-    from org_agent.memory import _mo_from_state
-
     kinds = []
-
-    def rule_wins(jobs):
-        kinds.append([j.experiment.kind for j in jobs])
-        out = []
-        for j in jobs:
-            if j.experiment.kind == "rule":
-                alt = copy.deepcopy(org)
-                alt.core.learn(_mo_from_state(j.experiment.rule), w.iteration)
-                out.append(SpecResult(20.0, alt.knowledge(), j.experiment))
-            else:
-                out.append(SpecResult(10.0, copy.deepcopy(org.knowledge()), j.experiment))
-        return out
-
     n0, h0 = org.speculations, len(org.core.history)
     snap = w.snapshot()
     entry = speculate(org, snap, "map", _fixed_runner([5.0, 1.0, 2.0], org))
     assert org.speculations == n0 + 1
     assert entry["iteration"] == snap.iteration and entry["scores"] == [5.0, 1.0, 2.0]
     assert entry["adopted"] is None and len(org.core.history) == h0
-    entry = speculate(org, snap, "map", rule_wins)
+    entry = speculate(org, snap, "map", _rule_wins_runner(org, w, kinds))
     assert org.speculations == n0 + 2 and kinds[0][0] == "none"
     assert entry["scores"][0] == 10.0 and entry["adopted"] is not None
     rt = org.core.rows["rt"]
