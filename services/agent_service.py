@@ -128,10 +128,11 @@ class Frame:
             return
         st = self.runner.stats()
         n = max(1, st["alternates"])
-        log.info("speculation: %d snapshot get(s) (%d served from the process's cache), %d alternates, %d bytes "
-                 "piped (%d per alternate), %d snapshot file(s) of %d bytes shared, table %d bytes shared",
-                 self.snapshots.gets, self.snapshots.hits, st["alternates"], st["piped_bytes"],
-                 st["piped_bytes"] // n, st["snapshots_shared"], st["snapshot_bytes"], st["table_bytes"])
+        log.info("speculation: %d snapshot get(s) (%d served from the process's cache), %d alternates in %d worker "
+                 "process(es), %d bytes piped (%d per alternate), %d snapshot file(s) of %d bytes shared, table %d "
+                 "bytes shared", self.snapshots.gets, self.snapshots.hits, st["alternates"],
+                 st.get("workers_started", 0), st["piped_bytes"], st["piped_bytes"] // n, st["snapshots_shared"],
+                 st["snapshot_bytes"], st["table_bytes"])
         close()
 
 

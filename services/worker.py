@@ -11,15 +11,21 @@ Two ways to start one, same bytes in and out:
 - ``orgsearch services worker`` / ``python -m services.worker``: job on stdin, result on
   stdout (any language or host can drive it; :func:`spawn_runner`);
 - :func:`pool_runner`: ``run --local`` with ``speculation.processes``, a process pool;
-- :func:`fork_runner` (the agent service's default): each alternate is a fresh process
-  forked from the agent process's multiprocessing fork server (one for all the vessels
-  it hosts: the vessels share the runner) that has imported ``world`` and
-  ``org_agent`` once, so a worker starts in milliseconds instead of the ~0.3 s of a new
-  interpreter importing numpy, and has run one small alternate
-  (:mod:`services.worker_warmup`), so a worker inherits warm code; the job and result
-  travel over a pipe. A worker runs only while its parent holds one of the host's N
-  worker slots (N = the cores; :mod:`services.worker_slots`), so the host's agent
-  processes share one bounded pool.
+- :func:`fork_runner` (the agent service's default): worker processes forked from the
+  agent process's multiprocessing fork server (one for all the vessels it hosts: the
+  vessels share the runner) that has imported ``world`` and ``org_agent`` once, so a
+  worker starts in milliseconds instead of the ~0.3 s of a new interpreter importing
+  numpy, and has run one small alternate (:mod:`services.worker_warmup`), so a worker
+  inherits warm code; the job and result travel over a pipe. A worker runs a job only
+  while its parent holds one of the host's N worker slots (N = the cores;
+  :mod:`services.worker_slots`), so the host's agent processes share one bounded pool.
+  A worker serves up to ``ORGSEARCH_SPEC_JOBS`` jobs (default 256; 1: a new process per
+  alternate) one after another, then exits and the next job gets a new one. Every job
+  builds its own ORG and world from its bytes and files (:func:`run_job`): what one
+  alternate changed never reaches another (``world`` and ``org_agent`` keep no
+  module-level state), so a reused worker gives the same results as a new one, bit for
+  bit; it saves the fork, the exit and the first run's copy-on-write faults, about a
+  third of an alternate's CPU (docs/notes-host.md, stop 24).
 
 Why not over Zenoh: a worker lives for one job of a few tens of milliseconds and talks
 to its parent only; a pipe needs no session, no router round trip and no key space.
@@ -70,7 +76,7 @@ from world.sonar import build_sonar
 from world.sonar.table import SETable
 from world.world import VesselState, WorldSnapshot
 
-__all__ = ["job_to_bytes", "shared_job_to_bytes", "run_job", "result_from_bytes", "fork_runner", "spawn_runner",
+__all__ = ["jobs_per_worker", "JOBS_PER_WORKER", "job_to_bytes", "shared_job_to_bytes", "run_job", "result_from_bytes", "fork_runner", "spawn_runner",
            "pool_runner", "main", "SharedArrays", "SharedError", "attach", "shm_root", "sweep_stale", "SHM_PREFIX"]
 
 log = logging.getLogger("orgsearch.worker")
@@ -349,53 +355,136 @@ def result_from_bytes(data: bytes) -> SpecResult:
                       [tuple(p) for p in d["path"]], float(d.get("cpu_s", 0.0)))
 
 
-def _child(conn) -> None:
+#: jobs a forked worker serves before it exits, unless ``ORGSEARCH_SPEC_JOBS`` says otherwise
+JOBS_PER_WORKER = 256
+
+
+def jobs_per_worker(env: dict | None = None) -> int:
+    """How many jobs one forked worker serves: ``ORGSEARCH_SPEC_JOBS`` if set (1: a new
+    process per alternate), else :data:`JOBS_PER_WORKER`."""
+    env = os.environ if env is None else env
+    raw = env.get("ORGSEARCH_SPEC_JOBS")
+    if raw is None or raw == "":
+        return JOBS_PER_WORKER
     try:
-        conn.send_bytes(run_job(conn.recv_bytes()))
+        n = int(raw)
+    except ValueError:
+        raise ValueError(f"ORGSEARCH_SPEC_JOBS must be a positive integer, got {raw!r}") from None
+    if n < 1:
+        raise ValueError(f"ORGSEARCH_SPEC_JOBS must be a positive integer, got {raw!r}")
+    return n
+
+
+def _serve(conn, jobs: int) -> None:
+    """A worker's life: up to ``jobs`` jobs from the pipe, one after the other, each answered
+    before the next is read; it ends after the last, at an empty message or when its parent
+    closes the pipe. A job that fails ends the worker (its parent reads the closed pipe)."""
+    try:
+        for _ in range(jobs):
+            try:
+                data = conn.recv_bytes()
+            except EOFError:
+                return
+            if not data:
+                return
+            conn.send_bytes(run_job(data))
     finally:
         conn.close()
 
 
+class _Worker:
+    __slots__ = ("proc", "conn", "left")
+
+    def __init__(self, proc, conn, left: int):
+        self.proc, self.conn, self.left = proc, conn, left
+
+    def end(self) -> None:
+        """Close its pipe (it exits at EOF) and reap it."""
+        self.conn.close()
+        self.proc.join(10)
+
+
 class _ForkPool:
-    """Not a pool of processes: a fork server that starts one fresh process per
-    alternate, each while this process holds one of the host's worker slots
-    (:mod:`services.worker_slots`: at most N workers on the host at once, N its cores)."""
+    """Workers forked from a fork server, each running a job only while this process holds
+    one of the host's worker slots (:mod:`services.worker_slots`: at most N jobs on the
+    host at once, N its cores). A worker that has answered waits, idle and holding no
+    slot, for this process's next job until it has served ``jobs`` of them
+    (:func:`jobs_per_worker`); at most N wait, as at most N run."""
 
-    def __init__(self, slots):
+    PRELOAD = ["services.worker", "services.worker_warmup"]
+
+    def __init__(self, slots, jobs: int | None = None):
         import multiprocessing as mp
+        from multiprocessing import forkserver
 
+        server = forkserver._forkserver  # the process's one fork server
+        if getattr(server, "_forkserver_pid", None) is not None and \
+                list(getattr(server, "_preload_modules", self.PRELOAD)) != self.PRELOAD:
+            # started for another pool of this process (world.sonar.pe's, preloading pyram
+            # while the table was built): it would fork cold workers that import and warm
+            # up on their own. Stopped; the first worker starts one with our preload.
+            server._stop()
         self.ctx = mp.get_context("forkserver")
-        self.ctx.set_forkserver_preload(["services.worker", "services.worker_warmup"])
-        self.spawned = 0
+        self.ctx.set_forkserver_preload(self.PRELOAD)
+        self.spawned = 0  # worker processes started
+        self.jobs = jobs_per_worker() if jobs is None else int(jobs)
+        if self.jobs < 1:
+            raise ValueError(f"a worker serves at least one job, got {self.jobs}")
         self.slots = slots
+        self.idle: list[_Worker] = []
 
-    def _start(self, data: bytes):
+    def _fork(self) -> _Worker:
         parent, child = self.ctx.Pipe()
-        p = self.ctx.Process(target=_child, args=(child,), daemon=True)
+        p = self.ctx.Process(target=_serve, args=(child, self.jobs), daemon=True)
         p.start()
         child.close()
         self.spawned += 1
+        return _Worker(p, parent, self.jobs)
+
+    def _start(self, data: bytes) -> _Worker:
+        while self.idle:  # the most recently used first: its pages are warm
+            w = self.idle.pop()
+            if w.proc.is_alive():
+                try:
+                    w.conn.send_bytes(data)
+                    return w
+                except OSError:  # it died after its last answer: a new one takes the job
+                    pass
+            w.end()
+        w = self._fork()
         try:
-            parent.send_bytes(data)
+            w.conn.send_bytes(data)
         except OSError:  # the worker died at once: its finish reports it
             pass
-        return p, parent
+        return w
 
-    @staticmethod
-    def _finish(handle) -> bytes:
-        p, conn = handle
+    def _finish(self, w: _Worker) -> bytes:
         try:
-            return conn.recv_bytes()
+            out = w.conn.recv_bytes()
         except EOFError:
-            p.join()
-            raise RuntimeError(f"speculation worker {p.pid} died (exit code {p.exitcode})") from None
-        finally:
-            conn.close()
-            p.join()
+            w.end()
+            raise RuntimeError(f"speculation worker {w.proc.pid} died (exit code {w.proc.exitcode})") from None
+        except BaseException:
+            w.end()
+            raise
+        w.left -= 1
+        if w.left > 0 and len(self.idle) < self.slots_n():
+            self.idle.append(w)
+        else:
+            w.end()
+        return out
+
+    def slots_n(self) -> int:
+        return self.slots.n if self.slots is not None else 1
 
     def run(self, payloads: list[bytes]) -> list[bytes]:
         # every worker is waited for before the caller drops their files
         return self.slots.run(payloads, self._start, self._finish)
+
+    def close(self) -> None:
+        """End the idle workers (running ones are always read before ``run`` returns)."""
+        while self.idle:
+            self.idle.pop().end()
 
 
 class _Shared:
@@ -488,8 +577,9 @@ def fork_runner(scenario: Scenario, table: SETable | None = None, tag: str = "",
     the pipes; ``root``: where their directory and the host's worker slots
     (:mod:`services.worker_slots`) go (default :func:`shm_root`). If the
     files cannot be written (no room, no such folder) a speculation's jobs go whole down
-    the pipes, with a warning. ``run.close()`` removes the files (also done at exit);
-    ``run.stats()`` counts alternates, bytes piped and shared."""
+    the pipes, with a warning. ``run.close()`` ends the idle workers and removes the
+    files (also done at exit); ``run.stats()`` counts alternates, bytes piped and
+    shared, and the worker processes started."""
     pool = _ForkPool(host_slots(shm_root() if root is None else root, shm_root()))
     sd = scenario.model_dump(mode="json")
     share = _Shared(table, tag, root)
@@ -513,10 +603,14 @@ def fork_runner(scenario: Scenario, table: SETable | None = None, tag: str = "",
             for ref in temp:
                 share.store.drop(ref)
 
+    def close() -> None:
+        pool.close()
+        share.close()
+
     run.pool = pool
     run.shared = share
-    run.close = share.close
-    run.stats = share.stats
+    run.close = close
+    run.stats = lambda: {**share.stats(), "workers_started": pool.spawned}
     return run
 
 

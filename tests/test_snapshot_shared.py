@@ -329,6 +329,9 @@ def test_two_vessels_in_one_process_get_one_snapshot_per_iteration_and_its_files
 
     t = speculation_traffic(tmp_path / "logs")
     assert (t["gets"], t["hits"], t["alternates"], t["snapshot_files"]) == (2, 2, 2 * 2 * 3, 2)
+    from services.worker_slots import slot_count
+
+    assert 1 <= t["workers"] <= slot_count()  # the 12 alternates in reused workers, at most one per slot
     # the files hold the arrays the world sent (less msgpack's framing and the small parts)
     assert 0.9 * timing["snapshot_bytes"] < t["snapshot_bytes"] < timing["snapshot_bytes"]
     d = _shared_dir(log)

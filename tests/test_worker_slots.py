@@ -109,7 +109,8 @@ def test_the_fork_runner_runs_its_alternates_under_the_host_slots(tmp_path, monk
     try:
         assert runner.pool.slots.n == 1 and runner.pool.slots.dir == tmp_path / "orgsearch-slots"
         got = runner(jobs)
-        assert runner.pool.slots.peak == 1 and runner.pool.spawned == len(jobs) == 3
+        # one slot: the three jobs ran one after another, in one reused worker
+        assert runner.pool.slots.peak == 1 and len(jobs) == 3 and runner.pool.spawned == 1
     finally:
         runner.close()
     _same(got, [run_alternate(j, sc, table) for j in jobs])

@@ -9,7 +9,25 @@ from services.worker_warmup import report_warmed_in
 
 
 def test_workers_fork_from_a_server_that_ran_the_warm_up():
-    pool = _ForkPool(slots=None)
+    _check_warmed(_ForkPool(slots=None))
+
+
+def test_a_fork_server_started_for_another_pool_is_replaced_by_a_warmed_one():
+    import multiprocessing as mp
+    from multiprocessing import forkserver
+
+    forkserver._forkserver._stop()  # whatever server an earlier test of this process left
+    # as world.sonar.pe does while it builds a table: the process's fork server, other preload
+    ctx = mp.get_context("forkserver")
+    ctx.set_forkserver_preload(["json"])
+    p = ctx.Process(target=os.getpid)
+    p.start()
+    p.join(30)
+    assert p.exitcode == 0
+    _check_warmed(_ForkPool(slots=None))
+
+
+def _check_warmed(pool):
     pids = []
     for _ in range(2):
         parent, child = pool.ctx.Pipe()

@@ -110,20 +110,22 @@ class PeakRss:
 
 
 _SPEC_LINE = re.compile(r"speculation: (\d+) snapshot get\(s\) \((\d+) served from the process's cache\), "
-                        r"(\d+) alternates, (\d+) bytes piped \(\d+ per alternate\), (\d+) snapshot file\(s\) of "
-                        r"(\d+) bytes shared, table (\d+) bytes shared")
+                        r"(\d+) alternates(?: in (\d+) worker process\(es\))?, (\d+) bytes piped \(\d+ per "
+                        r"alternate\), (\d+) snapshot file\(s\) of (\d+) bytes shared, table (\d+) bytes shared")
 
 
 def speculation_traffic(logs_dir: Path) -> dict:
     """The agent processes' closing ``speculation:`` lines (services.agent_service.Frame)
     summed: gets, cache hits, alternates, bytes piped, snapshot files and bytes shared,
-    table bytes shared. Zeros for logs without the line (an agent of an older tree)."""
-    keys = ("gets", "hits", "alternates", "piped_bytes", "snapshot_files", "snapshot_bytes", "table_bytes")
+    table bytes shared, worker processes started (0 in the lines of an older tree, which
+    forked one per alternate). Zeros for logs without the line (an agent of an older tree)."""
+    keys = ("gets", "hits", "alternates", "workers", "piped_bytes", "snapshot_files", "snapshot_bytes",
+            "table_bytes")
     out = dict.fromkeys(keys, 0)
     for f in sorted(Path(logs_dir).glob("agent-*.log")):
         for m in _SPEC_LINE.finditer(f.read_text(errors="replace")):
             for k, v in zip(keys, m.groups()):
-                out[k] += int(v)
+                out[k] += int(v or 0)
     return out
 
 
@@ -204,7 +206,7 @@ def system_bench(iterations: int | None = None, fleet=(1, 3, 8), scenario: str =
                 out(f"  snapshot over Zenoh {t['snapshot_bytes'] / due / 1e6:.1f} MB per speculation iteration "
                     f"({t['snapshot_queries'] / due:.1f} gets); piped "
                     f"{spec['piped_bytes'] / max(1, spec['alternates']) / 1e3:.1f} kB per alternate "
-                    f"({spec['alternates']} alternates); shared files {spec['snapshot_bytes'] / due / 1e6:.1f} MB "
+                    f"({spec['alternates']} alternates in {spec['workers']} worker processes); shared files {spec['snapshot_bytes'] / due / 1e6:.1f} MB "
                     f"of snapshot per speculation iteration, tables {spec['table_bytes'] / 1e6:.0f} MB in all "
                     f"(each agent process writes its own once)")
             cpu = alternates_cpu(run_dir / "speculation.jsonl")
