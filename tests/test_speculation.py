@@ -10,6 +10,7 @@ from org_agent.properties import INTERNAL, REACTIVE, P
 from org_agent.speculation import (Experiment, SpecJob, SpecResult, make_experiments, param_known, run_alternate,
                                    speculate)
 from org_agent.sensing import stimulus_batch
+from schemas.codec import encode
 from org_agent.symbols import MemoryObject, PropertyObject
 from world.scenarios import load_scenario
 from world.world import World
@@ -284,3 +285,196 @@ def test_the_speculation_entry_says_why_it_skipped_and_what_the_alternates_cost(
 
     entry = speculate(copy.deepcopy(org), w.snapshot(), "map", timed)
     assert entry["alternates_cpu_s"] == [0.123457, 0.246913, 0.37037]
+
+
+# -- one alternate, by hand (run_alternate) and the experiments' draws (make_experiments) --
+
+def _by_hand(sc, table, snap, state, vid, steps, sharing, num_objects=None, rule=None):
+    """An alternate as section VII.C defines it, step by step: the world restored from the
+    snapshot, the ORG from its state with the experiment applied, N decisions and steps;
+    (P_ND cleared on the vessel's own map, its (x, y) after each step, the ORG)."""
+    from org_agent.factory import org_from_state
+
+    w2 = World(sc, table, sharing=sharing, reset=False)
+    w2.restore(snap)
+    w2.active = [vid]
+    o2 = org_from_state(sc, w2, copy.deepcopy(state))
+    if num_objects is not None:
+        o2.num_objects = num_objects
+    if rule is not None:
+        o2.core.learn(rule, snap.iteration)
+    own = w2.p_view[vid] if sharing == "none" else w2.p_global
+    p0 = own.copy()
+    path = []
+    for _ in range(steps):
+        d = o2.decide(w2.sense(vid))
+        st = w2.step({vid: d.move})[vid]
+        o2.observe(st)
+        path.append(tuple(st.position[:2]))
+    return float((p0 - own).sum()), path, o2
+
+
+def test_a_param_and_a_rule_alternate_are_the_org_with_its_experiment(setup):
+    from org_agent.memory import _mo_from_state
+
+    sc, w, org = setup
+    snap, state = w.snapshot(), org.to_state()
+    exps = make_experiments(org, 10)
+    param, rule = [e for e in exps if e.kind == "param"][0], [e for e in exps if e.kind == "rule"][0]
+    for e in (param, rule):
+        res = run_alternate(SpecJob(state, snap, e, 4, "v0", "map"), sc, w.table)
+        kw = {"num_objects": int(e.value)} if e.kind == "param" else {"rule": _mo_from_state(e.rule)}
+        score, path, o2 = _by_hand(sc, w.table, snap, state, "v0", 4, "map", **kw)
+        assert res.score == pytest.approx(score, rel=1e-12) and res.score > 0
+        assert [tuple(p) for p in res.path] == path and len(path) == 4
+        assert res.experiment is e
+        assert encode(res.knowledge) == encode(o2.knowledge())  # everything it learned on the way
+        assert res.knowledge["num_objects"] == (int(param.value) if e is param else org.num_objects)
+    # the rule alternate's rule base holds the experiment's rule, learned at the snapshot's iteration
+    rt = res.knowledge["core"]["rows"]["rt"]
+    new = _mo_from_state(rule.rule)
+    held = [it for it in rt["items"] if np.allclose(it["condition"]["values"], new.condition.values)
+            and it["effect"] is not None and np.allclose(it["effect"]["values"], new.effect.values)]
+    assert len(held) == 1 and held[0]["last_iter"] == snap.iteration and held[0]["origin"] == "speculation"
+    assert org.num_objects != int(param.value)  # and the ORG that asked is as it was
+
+
+def test_an_alternate_without_sharing_scores_its_own_map():
+    """Sharing ``none``: the score is the P_ND cleared on the vessel's own map, which a
+    partner's pings do not touch; with two vessels that differs from the global map's."""
+    from world.fleet import with_vessels
+
+    sc = with_vessels(load_scenario("paper-fig15"), 2)
+    w = World(sc, sharing="none")
+    orgs = {v: make_org(sc, w, v) for v in w.vessel_ids}
+    for _ in range(6):
+        states = w.step({v: o.decide(w.sense(v)).move for v, o in orgs.items()})
+        for v, o in orgs.items():
+            o.observe(states[v])
+    snap, state = w.snapshot(), orgs["v1"].to_state()
+    res = run_alternate(SpecJob(state, snap, Experiment("none"), 3, "v1", "none"), sc, w.table)
+    score, path, _ = _by_hand(sc, w.table, snap, state, "v1", 3, "none")
+    assert res.score == pytest.approx(score, rel=1e-12) and [tuple(p) for p in res.path] == path
+    g, gpath, _ = _by_hand(sc, w.table, snap, state, "v1", 3, "map")  # the same steps scored on the global map
+    assert abs(res.score - g) > 1e-6 * max(1.0, abs(g))
+
+
+def test_an_alternate_reports_its_wall_and_cpu_time(setup):
+    import time
+
+    sc, w, org = setup
+    t0, c0 = time.perf_counter(), time.process_time()
+    res = run_alternate(SpecJob(org.to_state(), w.snapshot(), Experiment("none"), 2, "v0", "map"), sc, w.table)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    assert 0 < res.wall_s <= wall and 0 < res.cpu_s <= cpu + 1e-6
+
+
+def test_with_fewer_alternates_than_kinds_the_kinds_take_turns(setup):
+    """One alternate and three kinds: speculation k (iteration k x interval) tries kind
+    k mod 3 in the order param, rule, modify."""
+    sc, w, org = setup
+    sc = sc.model_copy(deep=True)
+    sc.speculation.alternates = 1
+    sc.speculation.param_experiments = sc.speculation.new_rules = sc.speculation.modify_rules = True
+    org.scenario = sc
+    every = sc.speculation.interval
+    kinds = [[e.kind for e in make_experiments(org, k * every)] for k in range(7)]
+    assert kinds == [["param"], ["rule"], ["modify"], ["param"], ["rule"], ["modify"], ["param"]]
+
+
+def test_parameter_values_cover_their_range_and_no_more(setup):
+    """NUM_OBJECTS is drawn uniformly from its whole range [1, 15] (the ORG's own value
+    excluded): over 300 speculations every value but the ORG's is drawn, none outside."""
+    sc, w, org = setup
+    sc = sc.model_copy(deep=True)
+    sc.speculation.alternates, sc.speculation.new_rules = 1, False
+    org.scenario = sc
+    values = {e.value for k in range(300) for e in make_experiments(org, k)}
+    assert values == {float(v) for v in range(1, 16)} - {float(org.num_objects)}
+
+
+def test_a_rule_react_knows_is_not_tried_and_a_new_one_is(setup, monkeypatch):
+    """Speculation.m discards a new rule a rule already reacts to: here the instinct's own
+    condition (membership 1 to it), drawn every time, gives no rule experiment; a condition
+    far from every rule gives one."""
+    import org_agent.speculation as S
+
+    sc, w, org = setup
+    rt = org.core.rows["rt"]
+    inst = [mo for mo in rt.items if mo.label == "instinct3"][0]
+    assert org.core.react(inst.condition.as_batch()).indicator[0] >= rt.t_e  # known, by Eq. 2
+    known = MemoryObject(inst.condition.copy(), inst.effect.copy(), origin="speculation")
+    monkeypatch.setattr(S, "_random_rule", lambda space, rng: known)
+    assert [e.kind for e in make_experiments(org, 10)] == ["param"]
+    far = PropertyObject(inst.condition.type)
+    for p in inst.condition.props():
+        c = org.space.cols(p)
+        far.set(p, np.where(np.abs(inst.condition.values[c] - org.space.lo[c]) >
+                            np.abs(inst.condition.values[c] - org.space.hi[c]), org.space.lo[c], org.space.hi[c]))
+    assert org.core.react(far.as_batch()).indicator[0] < rt.t_e
+    new = MemoryObject(far, inst.effect.copy(), origin="speculation")
+    monkeypatch.setattr(S, "_random_rule", lambda space, rng: new)
+    assert [e.kind for e in make_experiments(org, 10)] == ["param", "rule"]
+
+
+def test_random_rules_have_two_conditions_in_range_and_a_ddist_in_minus_one_to_one(setup):
+    """Section VII.D's new rule: two distinct stimulus properties, each value uniform in
+    its property's range (every column of POS on its own), effect DIST' uniform in [-1, 1];
+    both types EXTERNAL | REACTIVE. Checked over 400 draws."""
+    from org_agent.properties import EXTERNAL
+    from org_agent.speculation import _random_rule
+
+    sc, w, org = setup
+    space = org.space
+    rng = np.random.default_rng(7)
+    rules = [_random_rule(space, rng) for _ in range(400)]
+    dd = np.array([mo.effect.get(P.DDIST) for mo in rules])
+    assert np.all((dd >= -1) & (dd <= 1)) and dd.min() < -0.9 and dd.max() > 0.9
+    share_high = []
+    pos_cols_differ = 0
+    for mo in rules:
+        props = mo.condition.props()
+        assert len(props) == 2 and mo.condition.type == mo.effect.type == EXTERNAL | REACTIVE
+        for p in props:
+            c = space.cols(p)
+            v = mo.condition.values[c]
+            assert np.all((v >= space.lo[c]) & (v <= space.hi[c])), p
+            share_high.extend(((v - space.lo[c]) / (space.hi[c] - space.lo[c])).tolist())
+            u = (v - space.lo[c]) / (space.hi[c] - space.lo[c])
+            if c.stop - c.start > 1 and np.ptp(u) > 1e-6:  # a draw per column
+                pos_cols_differ += 1
+    u = np.array(share_high)
+    assert u.mean() == pytest.approx(0.5, abs=0.05) and u.max() > 0.95  # uniform over the whole range
+    assert pos_cols_differ > 0
+
+
+def test_a_modify_experiment_targets_a_rule_for_stimuli_and_keeps_its_record(setup):
+    """Only a rule for external stimuli with an effect is modified (not the separation
+    rules of the ``vessel`` type, not an internal rule); the modified rule keeps its
+    merge count, last iteration, origin, protection and cell, and its label says so."""
+    from org_agent.memory import _mo_from_state
+    from org_agent.properties import EXTERNAL
+
+    sc, w, org = setup
+    sc = sc.model_copy(deep=True)
+    sc.speculation.modify_rules, sc.speculation.new_rules, sc.speculation.param_experiments = True, False, False
+    org.scenario = sc
+    cond = PropertyObject(INTERNAL | REACTIVE).set(P.NUM_OBJECTS, 4.0)
+    org.core.learn(MemoryObject(cond, PropertyObject(INTERNAL | REACTIVE).set(P.DPROB, -0.25)), 5)
+    row = org.core.rows["rt"]
+    assert {mo.condition.type for mo in row.items if mo.effect is not None} > {EXTERNAL | REACTIVE}
+    targets = set()
+    for k in range(20):
+        for e in make_experiments(org, k):
+            j = row.ids.index(int(e.value))
+            orig, new = row.items[j], _mo_from_state(e.rule)
+            assert orig.condition.type == EXTERNAL | REACTIVE and orig.effect is not None
+            assert (new.merge_count, new.last_iter, new.origin, new.protected, new.cell) == \
+                (orig.merge_count, orig.last_iter, orig.origin, orig.protected, orig.cell)
+            assert new.label == (orig.label + " (modified by speculation)").strip()
+            for p in new.condition.props():  # clipped to each property's range
+                c = org.space.cols(p)
+                v = new.condition.values[c]
+                assert np.all((v >= org.space.lo[c]) & (v <= org.space.hi[c])), p
+            targets.add(j)
+    assert targets
