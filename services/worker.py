@@ -76,8 +76,8 @@ from world.sonar import build_sonar
 from world.sonar.table import SETable
 from world.world import VesselState, WorldSnapshot
 
-__all__ = ["jobs_per_worker", "JOBS_PER_WORKER", "job_to_bytes", "shared_job_to_bytes", "run_job", "result_from_bytes", "fork_runner", "spawn_runner",
-           "pool_runner", "main", "SharedArrays", "SharedError", "attach", "shm_root", "sweep_stale", "SHM_PREFIX"]
+__all__ = ["jobs_per_worker", "JOBS_PER_WORKER", "job_to_bytes", "shared_job_to_bytes", "run_job",
+           "result_from_bytes", "fork_runner", "spawn_runner", "pool_runner", "main", "SharedArrays", "SharedError", "attach", "shm_root", "sweep_stale", "SHM_PREFIX"]
 
 log = logging.getLogger("orgsearch.worker")
 
@@ -355,7 +355,10 @@ def result_from_bytes(data: bytes) -> SpecResult:
                       [tuple(p) for p in d["path"]], float(d.get("cpu_s", 0.0)))
 
 
-#: jobs a forked worker serves before it exits, unless ``ORGSEARCH_SPEC_JOBS`` says otherwise
+#: jobs a forked worker serves before it exits, unless ``ORGSEARCH_SPEC_JOBS`` says otherwise:
+#: the fork and first-run faults (~20 ms) spread over 256 jobs are < 0.1 ms each, and a
+#: bounded life caps whatever a long-lived heap might gather (a worker stayed at 41 MB
+#: over a 64-vessel run, docs/notes-host.md stop 24)
 JOBS_PER_WORKER = 256
 
 

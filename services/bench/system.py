@@ -206,7 +206,8 @@ def system_bench(iterations: int | None = None, fleet=(1, 3, 8), scenario: str =
                 out(f"  snapshot over Zenoh {t['snapshot_bytes'] / due / 1e6:.1f} MB per speculation iteration "
                     f"({t['snapshot_queries'] / due:.1f} gets); piped "
                     f"{spec['piped_bytes'] / max(1, spec['alternates']) / 1e3:.1f} kB per alternate "
-                    f"({spec['alternates']} alternates in {spec['workers']} worker processes); shared files {spec['snapshot_bytes'] / due / 1e6:.1f} MB "
+                    f"({spec['alternates']} alternates in {spec['workers']} worker processes); shared files "
+                    f"{spec['snapshot_bytes'] / due / 1e6:.1f} MB "
                     f"of snapshot per speculation iteration, tables {spec['table_bytes'] / 1e6:.0f} MB in all "
                     f"(each agent process writes its own once)")
             cpu = alternates_cpu(run_dir / "speculation.jsonl")
