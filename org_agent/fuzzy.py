@@ -171,19 +171,18 @@ def reaction(space: PropertySpace, m, e_vals, e_active, variant: str = "text"):
     return cols, values, valid
 
 
-class MembershipPlan:
-    """Eq. 2 (text variant) prepared for one set of clusters and one input active set and
-    type: everything that does not depend on the input values, computed once per row
-    version (the row's ``changed()`` drops it). :meth:`membership` then gives the same
-    bits as :func:`membership` for inputs with that active set: the same operands in
-    the same layout go through the same matrix products and element-wise operations, in
-    the same order; only rows are split into blocks, which changes no element."""
+class PlanStructure:
+    """The part of a :class:`MembershipPlan` that does not depend on the clusters' values:
+    which clusters can match (type, shared properties), the compared columns, the mask W,
+    the ranges, the Gaussian columns, the partial-information multiplier p_j x alive_j.
+    A row whose values change while its active sets and types stay (a cluster merged, a
+    goal's DIST refreshed) builds its next plan on the same structure: the same arrays,
+    so the same bits."""
 
-    def __init__(self, space: PropertySpace, u_active, u_type: int, v_vals, v_active, v_type):
+    def __init__(self, space: PropertySpace, u_active, u_type: int, v_active, v_type):
         u_active = np.asarray(u_active, dtype=bool)
         v_active = np.asarray(v_active, dtype=bool)
-        self.J = J = len(v_vals)
-        self._ws: dict = {}
+        self.J = J = len(v_active)
         type_ok = np.asarray(v_type) == u_type
         common = v_active & u_active[None, :]
         N = common.sum(axis=1).astype(float)
@@ -194,23 +193,53 @@ class MembershipPlan:
             return
         wcol = space.col_mask(common)
         cols = np.flatnonzero(wcol[alive].any(axis=0))
-        V = np.asarray(v_vals, dtype=float)[:, cols]
-        W = wcol[:, cols] & alive[:, None]
-        lo, hi = space.lo[cols], space.hi[cols]
-        gcols = space.mf[cols] == GAUSSIAN
-        r = np.maximum(np.maximum(np.abs(hi - V), np.abs(lo - V)), _TINY)
-        A = np.where(gcols, space.sigma[cols] / (r * r), 0.0) * W  # (J, C')
-        self.cols, self.lo, self.hi, self.W = cols, lo, hi, W
-        self.A, self.AV = A, A * V
-        self.c = (A * V * V).sum(axis=1)[None, :]
+        self.cols = cols
+        self.W = wcol[:, cols] & alive[:, None]
+        self.lo, self.hi = space.lo[cols], space.hi[cols]
+        self.gcols = gcols = space.mf[cols] == GAUSSIAN
+        self.sigma = space.sigma[cols]
         self.all_gauss = bool(gcols.all())
         if not self.all_gauss:
-            other = ~gcols
-            self.other, self.o_space, self.o_V, self.o_cols = other, space, V[:, other], cols[other]
-            self.o_W = W[:, other][None].astype(float)
+            self.other = other = ~gcols
+            self.o_W = self.W[:, other][None].astype(float)
         p = np.exp(-(M - N) / np.maximum(M, 1.0))  # partial-information multiplier
         # p_j m_j, then x alive_j: with alive 0 or 1 and m_j in [0, 1] that is m_j (p_j alive_j)
         self.pa = p * alive
+        for a in (self.cols, self.W, self.lo, self.hi, self.gcols, self.sigma, self.pa):
+            a.setflags(write=False)
+
+
+class MembershipPlan:
+    """Eq. 2 (text variant) prepared for one set of clusters and one input active set and
+    type: everything that does not depend on the input values, computed once per row
+    version (the row's ``changed()`` drops it). :meth:`membership` then gives the same
+    bits as :func:`membership` for inputs with that active set: the same operands in
+    the same layout go through the same matrix products and element-wise operations, in
+    the same order; only rows are split into blocks, which changes no element."""
+
+    def __init__(self, space: PropertySpace, u_active, u_type: int, v_vals, v_active, v_type, structure=None):
+        """``structure``: :class:`PlanStructure` of the same space, input active set and
+        type, and clusters' active sets and types (what does not depend on the clusters'
+        values), if known; else computed here."""
+        st = structure if structure is not None else PlanStructure(space, u_active, u_type, v_active, v_type)
+        self.J = st.J
+        self._ws: dict = {}
+        self.live = st.live
+        if not self.live:
+            return
+        cols, W, lo, hi, gcols = st.cols, st.W, st.lo, st.hi, st.gcols
+        V = np.asarray(v_vals, dtype=float)[:, cols]
+        r = np.maximum(np.maximum(np.abs(hi - V), np.abs(lo - V)), _TINY)
+        A = np.where(gcols, st.sigma / (r * r), 0.0) * W  # (J, C')
+        self.cols, self.lo, self.hi, self.W = cols, lo, hi, W
+        self.A, self.AV = A, A * V
+        self.c = (A * V * V).sum(axis=1)[None, :]
+        self.all_gauss = st.all_gauss
+        if not self.all_gauss:
+            other = st.other
+            self.other, self.o_space, self.o_V, self.o_cols = other, space, V[:, other], cols[other]
+            self.o_W = st.o_W
+        self.pa = st.pa
 
     def workspace(self, B: int, C: int) -> dict:
         """Arrays for blocks of up to ``B`` inputs: c and p alive tiled to (B, J), so their

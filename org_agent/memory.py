@@ -26,8 +26,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from org_agent.fuzzy import (SMALL, MembershipPlan, ReactionPlan, block_size, membership, react_blocks, react_small,
-                             reaction, reaction_blocks)
+from org_agent.fuzzy import (SMALL, MembershipPlan, PlanStructure, ReactionPlan, block_size, membership, react_blocks,
+                             react_small, reaction, reaction_blocks)
 from org_agent.properties import N_PROPS, REACTIVE, P, PropertySpace
 from org_agent.symbols import MemoryObject, PropertyObject, StimulusBatch
 
@@ -97,6 +97,7 @@ class Row:
         # active set and type), kept across changes: a change to other clusters of the
         # row (a goal refreshed or learned) leaves the plans of its rules valid
         self._by_content: dict = {}
+        self._structures: dict = {}  # PlanStructure by active sets and types (fuzzy.PlanStructure)
 
     def __len__(self):
         return len(self.items)
@@ -173,7 +174,13 @@ class Row:
             cv, ca, types = cv[sel], ca[sel], types[sel]
 
             def build():
-                pl = MembershipPlan(space, u_active, u_type, cv, ca, types)
+                skey = key + (ca.tobytes(), types.tobytes())
+                st = self._structures.get(skey)
+                if st is None:
+                    if len(self._structures) >= 64:
+                        del self._structures[next(iter(self._structures))]
+                    self._structures[skey] = st = PlanStructure(space, u_active, u_type, ca, types)
+                pl = MembershipPlan(space, u_active, u_type, cv, ca, types, st)
                 if pl.live:
                     _frozen(pl.cols, pl.lo, pl.hi, pl.W, pl.A, pl.AV, pl.c, pl.pa)
                 pl.space = space  # id(space) stays this space's while the plan is kept

@@ -496,3 +496,50 @@ def test_react_over_its_type_equals_react_over_every_rule(S):
         else:  # a column only other types' rules have: nothing of this type reacts there
             assert not valid_all[:, k].any()
     assert valid_all.any()
+
+
+@pytest.mark.parametrize("triangular", [False, True])
+def test_a_merge_builds_the_next_plan_on_the_same_structure(triangular):
+    """LEARN of a constraint merged every iteration (its values move, the row's active sets
+    and types stay): each memberships call builds a new plan, as the content changed, but
+    on the PlanStructure of the first (no new one), and gives the reference's bits; a rule
+    of another active set learned: a new structure, still the reference's bits."""
+    rng = np.random.default_rng(11)
+    space = _space(triangular)
+    core = _core(space, rng, n_rules=6)
+    row = core.rows["rt"]
+    built, structures = [], []
+    orig_plan, orig_struct = fuzzy.MembershipPlan.__init__, fuzzy.PlanStructure.__init__
+
+    def plan(self, *a, **k):
+        built.append(1)
+        orig_plan(self, *a, **k)
+
+    def struct(self, *a, **k):
+        structures.append(1)
+        orig_struct(self, *a, **k)
+
+    def check(mo):
+        batch = mo.condition.as_batch()
+        m, _ = core.memberships(batch, row, effect_only=False)
+        cv, ca, types, _, _ = _by_hand(row)
+        assert m.tobytes() == _membership_1t(space, batch.values, batch.active, batch.type, cv, ca, types).tobytes()
+
+    def cons(k):
+        return MemoryObject(PropertyObject(IRT).set(P.DPOS, [300.0 + 11 * k, -200.0 + 3 * k, 0.0]),
+                            PropertyObject(IRT).set(P.DPOS, [250.0 - 5 * k, -150.0, 0.0]), origin="constraint")
+
+    check(cons(0))
+    fuzzy.MembershipPlan.__init__, fuzzy.PlanStructure.__init__ = plan, struct
+    try:
+        for k in range(1, 4):
+            assert core.learn(cons(k), k)["event"] == "merged"  # the values of one cluster move
+            check(cons(k + 1))
+        assert len(built) >= 3 and structures == []
+        rule = _random_rule(space, rng)
+        assert core.learn(rule, 9)["event"] in ("created", "replaced")  # a new active set in the row
+        structures.clear()
+        check(cons(5))
+        assert structures == [1]
+    finally:
+        fuzzy.MembershipPlan.__init__, fuzzy.PlanStructure.__init__ = orig_plan, orig_struct
