@@ -87,6 +87,20 @@ class WholeGridWorld(World):
     def _mark_sensed(self):
         self.sensed |= ref_sensed(self)
 
+    def _ping(self, vid):
+        """A ping as it was: its own cells within T_physical, not those of the sense."""
+        view = self.p_view.get(vid)
+        idx, pd = ref_ping_pd(self, self.vessels[vid])
+        if idx.size == 0:
+            return
+        self.p_global[idx] = bayes_no_detection(self.p_global[idx], pd, self.pfa)
+        if view is not None:
+            view[idx] = bayes_no_detection(view[idx], pd, self.pfa)
+            self.last_ping[vid][idx] = self.iteration
+        self.last_ping_global[idx] = self.iteration
+        self.miss[idx] *= 1.0 - pd
+        self.pings[idx] += 1
+
 
 def _same(a, b):
     a, b = np.asarray(a), np.asarray(b)
@@ -250,3 +264,33 @@ def test_small_grid_fleet_sense_sensed_and_steps(size, cell, depths, sharing):
             _same(getattr(a, f), getattr(b, f))
         for vid in a.vessel_ids:
             _same(a.p_view[vid], b.p_view[vid])
+
+
+def test_a_ping_and_the_sense_of_its_state_share_one_geometry_and_it_is_read_only():
+    """After a step the vessel's ping and its next sense read one computation of the cells
+    within T_virtual of its new state, and the sense reuses the ping's SE over the cells it
+    reached: the ping took only the cells within T_physical (the map is the reference
+    ping's), the sense holds the whole-grid reference's values, the shared arrays cannot
+    be written, and a restored state computes anew."""
+    sc = _scenario((40000.0, 30000.0), vessels=[((20000.0, 15000.0), 30.0)], t_physical=6000.0, t_virtual=16000.0,
+                   false_targets=[(21, 15, 1)])
+    w = World(sc)
+    snap = w.snapshot()
+    p0, miss0 = w.p_global.copy(), w.miss.copy()
+    w.step({"v0": Move((300.0, 200.0), 10.0)})
+    st = w.vessels["v0"]
+    idx, pd = ref_ping_pd(w, st)
+    want = p0.copy()
+    want[idx] = bayes_no_detection(p0[idx], pd, w.pfa)
+    _same(w.p_global, want)
+    m = miss0.copy()
+    m[idx] *= 1.0 - pd
+    _same(w.miss, m)
+    _check_sense(w, "v0")
+    stim = w.sense("v0")
+    assert stim.n > idx.size  # the sense reaches farther than the ping
+    for f in ("idx", "dist", "bearing", "dtheta", "se"):
+        with pytest.raises(ValueError):
+            getattr(stim, f)[0] = 0
+    w.restore(snap)  # a new state object: its own geometry, from the snapshot's position
+    _check_sense(w, "v0")

@@ -153,6 +153,16 @@ def default_starts(scenario: Scenario) -> list[tuple[tuple[float, float, float],
     return out
 
 
+class _Near:
+    """What :meth:`World._near_of` keeps for one vessel state."""
+
+    __slots__ = ("state", "idx", "dist", "bearing", "dtheta", "reach", "se_reach", "se")
+
+    def __init__(self, state, idx, dist, bearing, dtheta):
+        self.state, self.idx, self.dist, self.bearing, self.dtheta = state, idx, dist, bearing, dtheta
+        self.reach = self.se_reach = self.se = None
+
+
 class World:
     def __init__(self, scenario: Scenario, table: SETable | None = None, sharing: str = "map",
                  reset: bool = True):
@@ -190,6 +200,9 @@ class World:
         self._pred: dict[str, tuple] = {}
         #: (the active vessels in order, their states, world.claims.FleetPings of them)
         self._fleet: tuple | None = None
+        #: vessel id -> _Near of its current state (the cells within T_virtual of it and
+        #: their geometry, the ping's SE): what its ping, its sensed mark and its sense share
+        self._near: dict[str, _Near] = {}
         if reset:
             self.reset(scenario.run.seed)
         else:
@@ -226,8 +239,8 @@ class World:
 
     def sense(self, vid: str) -> Stimuli:
         st = self.vessels[vid]
-        idx, dist, bearing, dtheta = self._geometry(st, self.t_virtual, inclusive=True)
-        se = self._se(st, bearing, dist, dtheta, idx)
+        near = self._near_of(vid, st)
+        idx, dist, bearing, dtheta, se = near.idx, near.dist, near.bearing, near.dtheta, self._near_se(near)
         # other vessels: with a shared map the fleet's positions are shared too and sensed
         # like any internal representation, within T_virtual; with sharing none a vessel
         # knows only what its own sensor reaches, those within T_physical (Table 3)
@@ -368,6 +381,40 @@ class World:
                                  self.depth_idx[idx])
         return base + directional_gain(dtheta, self.gain_table)
 
+    def _near_of(self, vid: str, st: VesselState) -> "_Near":
+        """The cells within T_virtual of state ``st`` of vessel ``vid`` (inclusive,
+        ascending) with their distance, bearing and dTHETA: computed once per state object
+        and kept (the key is the state itself, held so that its identity cannot be
+        reused). The ping from that state takes its cells within T_physical from them, its
+        sensed mark all of them, and the next sense of it reads them with the ping's SE
+        over the cells it reached: each element is the same operations on the same
+        numbers whatever the radius or the subset, so these are the cells and values
+        :meth:`ping_pd` and a fresh geometry compute, bit for bit. Read-only."""
+        hit = self._near.get(vid)
+        if hit is not None and hit.state is st:
+            return hit
+        idx, dist, bearing, dtheta = self._geometry(st, self.t_virtual, inclusive=True)
+        for a in (idx, dist, bearing, dtheta):
+            a.setflags(write=False)
+        near = self._near[vid] = _Near(st, idx, dist, bearing, dtheta)
+        return near
+
+    def _near_se(self, near: "_Near") -> np.ndarray:
+        """SE over the cells of ``near``: the ping's over the cells it reached, computed
+        over the others."""
+        if near.se is None:
+            st = near.state
+            if near.reach is None:
+                se = self._se(st, near.bearing, near.dist, near.dtheta, near.idx)
+            else:
+                far = ~near.reach
+                se = np.empty(near.idx.size)
+                se[near.reach] = near.se_reach
+                se[far] = self._se(st, near.bearing[far], near.dist[far], near.dtheta[far], near.idx[far])
+            se.setflags(write=False)
+            near.se = se
+        return near.se
+
     def _columns(self, p, radius: float, inclusive: bool):
         """The (ix, iy) columns whose centre is within ``radius`` of the point ``p``
         (horizontally): (column index ``ix * ny + iy``, ascending; rx; ry; distance).
@@ -416,7 +463,17 @@ class World:
         # map (nothing reads it there: the vessel senses the shared map and last pings)
         if view is None and self.sharing == "none":
             raise KeyError(f"vessel {vid!r} has no map of its own here (a snapshot for other vessels)")
-        idx, pd = self.ping_pd(self.vessels[vid])
+        # the cells within T_physical, taken from those within T_virtual of the same state
+        # (SensingSpec keeps T_virtual >= T_physical): ping_pd's cells and Pd, bit for bit
+        st = self.vessels[vid]
+        near = self._near_of(vid, st)
+        reach = near.dist < self.t_physical
+        idx = near.idx[reach]
+        se = self._se(st, near.bearing[reach], near.dist[reach], near.dtheta[reach], idx)
+        if near.se is None:  # kept for the sense of this state
+            near.reach, near.se_reach = reach, se
+        pd = self.pd_model(se)
+        pd[self.rxss[idx]] = 0.0
         if idx.size == 0:
             return
         self.p_global[idx] = bayes_no_detection(self.p_global[idx], pd, self.pfa)
@@ -429,5 +486,4 @@ class World:
 
     def _mark_sensed(self) -> None:
         for vid in self.active:
-            cols = self._columns(self.vessels[vid].position, self.t_virtual, True)[0]
-            self.sensed[self._cells(cols)] = True
+            self.sensed[self._near_of(vid, self.vessels[vid]).idx] = True

@@ -65,7 +65,9 @@ def window_scenario(n_side: int) -> Scenario:
 
 def window_bench(repeat: int = 21, out=print, sides=(16, 256)) -> dict:
     """One world step (the moves, the three pings, the sensed mask; restoring the world
-    before each step is not timed) and one sense of every vessel, on the small and the
+    before each step is not timed; the pings compute the cells within T_virtual that the
+    next sense of the same states reads again) and one sense of every vessel from states
+    not yet pinged (the whole cost of a sense), on the small and the
     large grid for the same fleet, timed alternately; the ratios are medians of the
     per-repeat ratios (issue 11's target: large/small step at most 2)."""
     worlds = [World(window_scenario(n)) for n in sides]
@@ -82,6 +84,7 @@ def window_bench(repeat: int = 21, out=print, sides=(16, 256)) -> dict:
 
     def sense_fn(w):
         def run():
+            w._near.clear()  # states not yet pinged: the sense computes their cells' geometry
             t = time.perf_counter()
             for vid in w.vessel_ids:
                 w.sense(vid)
@@ -217,7 +220,11 @@ def micro_bench(repeat: int = 21, out=print) -> dict:
             dec, fl, ratio = dec_b, fl_block, ratio_block
         else:
             fl, ratio = fl_whole, ratio_whole
-        sense = _median(lambda: world.sense("v0"), repeat)
+        def sense_cold():  # a state not yet pinged: the sense computes its cells' geometry
+            world._near.clear()
+            world.sense("v0")
+
+        sense = _median(sense_cold, repeat)
         snap = world.snapshot()
 
         def step():
