@@ -220,6 +220,7 @@ def micro_bench(repeat: int = 21, out=print) -> dict:
             dec, fl, ratio = dec_b, fl_block, ratio_block
         else:
             fl, ratio = fl_whole, ratio_whole
+
         def sense_cold():  # a state not yet pinged: the sense computes its cells' geometry
             world._near.clear()
             world.sense("v0")
