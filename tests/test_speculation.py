@@ -10,8 +10,8 @@ from org_agent.properties import INTERNAL, REACTIVE, P
 from org_agent.speculation import (Experiment, SpecJob, SpecResult, make_experiments, param_known, run_alternate,
                                    speculate)
 from org_agent.sensing import stimulus_batch
-from schemas.codec import encode
 from org_agent.symbols import MemoryObject, PropertyObject
+from schemas.codec import encode
 from world.scenarios import load_scenario
 from world.world import World
 
