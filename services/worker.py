@@ -71,7 +71,7 @@ import numpy as np
 from org_agent.speculation import Experiment, SpecJob, SpecResult, run_alternate
 from schemas.codec import decode, encode
 from schemas.scenario import Scenario
-from services.worker_slots import host_slots
+from services.worker_slots import host_slots, positive_int_env
 from world.sonar import build_sonar
 from world.sonar.table import SETable
 from world.world import VesselState, WorldSnapshot
@@ -365,17 +365,7 @@ JOBS_PER_WORKER = 256
 def jobs_per_worker(env: dict | None = None) -> int:
     """How many jobs one forked worker serves: ``ORGSEARCH_SPEC_JOBS`` if set (1: a new
     process per alternate), else :data:`JOBS_PER_WORKER`."""
-    env = os.environ if env is None else env
-    raw = env.get("ORGSEARCH_SPEC_JOBS")
-    if raw is None or raw == "":
-        return JOBS_PER_WORKER
-    try:
-        n = int(raw)
-    except ValueError:
-        raise ValueError(f"ORGSEARCH_SPEC_JOBS must be a positive integer, got {raw!r}") from None
-    if n < 1:
-        raise ValueError(f"ORGSEARCH_SPEC_JOBS must be a positive integer, got {raw!r}")
-    return n
+    return positive_int_env("ORGSEARCH_SPEC_JOBS", JOBS_PER_WORKER, env)
 
 
 def _serve(conn, jobs: int) -> None:

@@ -25,7 +25,7 @@ import os
 import time
 from pathlib import Path
 
-__all__ = ["HostSlots", "host_slots", "slot_count"]
+__all__ = ["HostSlots", "host_slots", "slot_count", "positive_int_env"]
 
 log = logging.getLogger("orgsearch.worker")
 
@@ -33,19 +33,25 @@ log = logging.getLogger("orgsearch.worker")
 SLOTS_DIR = "orgsearch-slots"
 
 
-def slot_count(env: dict | None = None) -> int:
-    """N: ``ORGSEARCH_SPEC_WORKERS`` if set, else the host's cores."""
+def positive_int_env(name: str, default: int, env: dict | None = None) -> int:
+    """The positive integer in environment variable ``name``, ``default`` if it is unset or
+    empty; a ValueError naming the variable otherwise."""
     env = os.environ if env is None else env
-    raw = env.get("ORGSEARCH_SPEC_WORKERS")
+    raw = env.get(name)
     if raw is None or raw == "":
-        return max(1, os.cpu_count() or 1)
+        return default
     try:
         n = int(raw)
     except ValueError:
-        raise ValueError(f"ORGSEARCH_SPEC_WORKERS must be a positive integer, got {raw!r}") from None
+        raise ValueError(f"{name} must be a positive integer, got {raw!r}") from None
     if n < 1:
-        raise ValueError(f"ORGSEARCH_SPEC_WORKERS must be a positive integer, got {raw!r}")
+        raise ValueError(f"{name} must be a positive integer, got {raw!r}")
     return n
+
+
+def slot_count(env: dict | None = None) -> int:
+    """N: ``ORGSEARCH_SPEC_WORKERS`` if set, else the host's cores."""
+    return positive_int_env("ORGSEARCH_SPEC_WORKERS", max(1, os.cpu_count() or 1), env)
 
 
 class HostSlots:

@@ -87,19 +87,9 @@ class WholeGridWorld(World):
     def _mark_sensed(self):
         self.sensed |= ref_sensed(self)
 
-    def _ping(self, vid):
+    def _ping_cells(self, vid):
         """A ping as it was: its own cells within T_physical, not those of the sense."""
-        view = self.p_view.get(vid)
-        idx, pd = ref_ping_pd(self, self.vessels[vid])
-        if idx.size == 0:
-            return
-        self.p_global[idx] = bayes_no_detection(self.p_global[idx], pd, self.pfa)
-        if view is not None:
-            view[idx] = bayes_no_detection(view[idx], pd, self.pfa)
-            self.last_ping[vid][idx] = self.iteration
-        self.last_ping_global[idx] = self.iteration
-        self.miss[idx] *= 1.0 - pd
-        self.pings[idx] += 1
+        return ref_ping_pd(self, self.vessels[vid])
 
 
 def _same(a, b):

@@ -453,18 +453,12 @@ class World:
         """(cells a ping from state ``st`` reaches (d < T_physical), their Pd); false
         targets have Pd 0. What a ping would do, without doing it (planners predict with it)."""
         idx, dist, bearing, dtheta = self._geometry(st, self.t_physical, inclusive=False)
-        pd = self.pd_model(self._se(st, bearing, dist, dtheta, idx))
-        pd[self.rxss[idx]] = 0.0
-        return idx, pd
+        return idx, self._pd(self._se(st, bearing, dist, dtheta, idx), idx)
 
-    def _ping(self, vid: str) -> None:
-        view = self.p_view.get(vid)
-        # restored from a speculation snapshot, a shared mode's world holds no vessel's own
-        # map (nothing reads it there: the vessel senses the shared map and last pings)
-        if view is None and self.sharing == "none":
-            raise KeyError(f"vessel {vid!r} has no map of its own here (a snapshot for other vessels)")
-        # the cells within T_physical, taken from those within T_virtual of the same state
-        # (SensingSpec keeps T_virtual >= T_physical): ping_pd's cells and Pd, bit for bit
+    def _ping_cells(self, vid: str) -> tuple[np.ndarray, np.ndarray]:
+        """(the cells vessel ``vid``'s ping reaches, their Pd): taken from the cells within
+        T_virtual of its state (SensingSpec keeps T_virtual >= T_physical), which are
+        :meth:`ping_pd`'s cells and Pd bit for bit; the SE is kept for the sense."""
         st = self.vessels[vid]
         near = self._near_of(vid, st)
         reach = near.dist < self.t_physical
@@ -472,8 +466,21 @@ class World:
         se = self._se(st, near.bearing[reach], near.dist[reach], near.dtheta[reach], idx)
         if near.se is None:  # kept for the sense of this state
             near.reach, near.se_reach = reach, se
+        return idx, self._pd(se, idx)
+
+    def _pd(self, se: np.ndarray, idx: np.ndarray) -> np.ndarray:
+        """Pd of the cells ``idx`` at SE ``se``; false targets have Pd 0."""
         pd = self.pd_model(se)
         pd[self.rxss[idx]] = 0.0
+        return pd
+
+    def _ping(self, vid: str) -> None:
+        view = self.p_view.get(vid)
+        # restored from a speculation snapshot, a shared mode's world holds no vessel's own
+        # map (nothing reads it there: the vessel senses the shared map and last pings)
+        if view is None and self.sharing == "none":
+            raise KeyError(f"vessel {vid!r} has no map of its own here (a snapshot for other vessels)")
+        idx, pd = self._ping_cells(vid)
         if idx.size == 0:
             return
         self.p_global[idx] = bayes_no_detection(self.p_global[idx], pd, self.pfa)
