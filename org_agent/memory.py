@@ -68,6 +68,12 @@ class Reaction:
         return not bool(self.valid.any()) if self.valid.size else True
 
 
+def _plan_type(key: tuple) -> int:
+    """The input type of a key of ``Row._eplans`` (("sel", t), ("m", space, effect_only,
+    t, active) or ("r", space, t))."""
+    return key[{"sel": 1, "m": 3, "r": 2}[key[0]]]
+
+
 def _frozen(*arrays):
     for a in arrays:
         if isinstance(a, np.ndarray):
@@ -102,16 +108,29 @@ class Row:
     def __len__(self):
         return len(self.items)
 
-    def changed(self, effects: bool = True):
+    def changed(self, effects: bool = True, types=None, same_slots: bool = False):
         """Drop what is cached over the row's clusters. ``effects=False``: the change
         touched only clusters without an effect (before and after: a goal refreshed,
         learned, merged or replaced by another goal, a waypoint reached), so the slots
         of the clusters with an effect and their contents are as they were and what is
-        cached over them alone stays."""
+        cached over them alone stays. ``types``: the condition types of every cluster
+        the change touched, before and after (a merge: its cluster's; a replacement: the
+        old one's and the new one's; a new last slot: its own). REACT's plans and slots
+        for inputs of another type hold only clusters of that type, none of which
+        changed or moved, so they stay (a constraint rule merged every iteration leaves
+        the external rules' plans as they were). ``same_slots``: which clusters have an
+        effect did not change either (a rule merged into a rule), so the slots of the
+        clusters with an effect and their types stay too."""
         self._cache = None
         self._plans = {}
-        if effects:
+        if not effects:
+            return
+        if types is None:
             self._eplans = {}
+            return
+        drop = {int(t) for t in types}
+        self._eplans = {k: v for k, v in self._eplans.items()
+                        if (same_slots and k in ("sel", "types")) or (isinstance(k, tuple) and _plan_type(k) not in drop)}
 
     def effect_types(self) -> frozenset:
         """The condition types of the clusters with an effect (an input of another type
@@ -379,9 +398,10 @@ class Core:
         j = int(np.argmin(rel))
         old_id = row.ids[j]
         effects = not (_no_effect(row.items[j]) and _no_effect(mo))
+        types = (row.items[j].condition.type, mo.condition.type)
         row.items[j] = mo
         row.ids[j] = self._new_id()
-        row.changed(effects)
+        row.changed(effects, types)
         self._decay(row)
         ev = self._event(row, j, row.ids[j], "replaced", mo, iteration, float(m[best]))
         ev["replaced_id"] = old_id
@@ -390,13 +410,14 @@ class Core:
     def _create(self, row: Row, mo: MemoryObject, iteration: int, m: float) -> dict:
         row.items.append(mo)
         row.ids.append(self._new_id())
-        row.changed(not _no_effect(mo))  # a new last slot: the other slots are as they were
+        row.changed(not _no_effect(mo), (mo.condition.type,))  # a new last slot: the others are as they were
         self._decay(row)
         return self._event(row, len(row) - 1, row.ids[-1], "created", mo, iteration, m)
 
     def _merge(self, row: Row, j: int, mo: MemoryObject, m: float, iteration: int) -> dict:
         target = row.items[j]
         effects = not (_no_effect(target) and mo.effect is None)
+        had = not _no_effect(target)
         half = self.variant == "listing"
         target.condition = _merge_objects(target.condition, mo.condition, m, half)
         if mo.effect is not None:
@@ -404,7 +425,8 @@ class Core:
                                                                                          m, half)
         target.merge_count += 1
         target.last_iter = iteration
-        row.changed(effects)
+        # a merge keeps the cluster's type; a rule merged into a rule keeps the slots of the rules
+        row.changed(effects, (target.condition.type,), had == (not _no_effect(target)))
         return self._event(row, j, row.ids[j], "merged", mo, iteration, m)
 
     def _decay(self, row: Row) -> None:

@@ -249,8 +249,15 @@ def test_a_constraint_merged_keeps_the_stimuli_plan(triangular):
         for k in range(3):
             cons = MemoryObject(PropertyObject(IRT).set(P.DPOS, [300.0 + 7 * k, -200.0, 0.0]),
                                 PropertyObject(IRT).set(P.DPOS, [250.0 - 5 * k, -150.0, 0.0]), origin="constraint")
+            kept = row.reaction_plan(space, RT)
+            known = core.can_react(IRT)
             assert core.learn(cons, k + 1)["event"] == "merged"
+            # the constraint rule is a rule before and after: REACT's slots for stimuli stay
+            assert row.reaction_plan(space, RT) is kept and "types" in row._eplans and known
             _same(core.react(SensedBatch(stim)), _reference_react(core, batch))
+            cplan = row.reaction_plan(space, IRT)[0]
+            assert np.array_equal(cplan.E[:, :2], np.array([[m.effect.values[c] for c in cplan.cols[:2]]
+                                                            for m in row.items if m.condition.type == IRT]))
         assert built.count(RT) == 0
         built.clear()
         assert core.learn(_random_rule(space, rng), 9)["event"] in ("created", "replaced")
