@@ -219,9 +219,11 @@ class Org:
             rl = internal_longterm(self.core, self.state_object(vessel)) \
                 if self.core.can_react(INTERNAL | LONGTERM) else None
             if rl is not None:
+                # a rule's DPOS effect is normalised like every derivative effect of the
+                # rule language (rules.py): applied, it is scaled by the range of DPOS
                 dpos, okp = rl.effect(P.DPOS)
                 if okp[0]:
-                    requested = requested + dpos[0, :2]
+                    requested = requested + dpos[0, :2] * space.range_hi(P.DPOS)
                 dnum, okn = rl.effect(P.DNUM_OBJECTS)
                 if okn[0]:
                     self.num_objects = attention_change(space, self.num_objects, float(dnum[0, 0]))

@@ -77,3 +77,72 @@ def test_the_orgs_prob_is_the_mean_of_what_it_senses_and_prob_dash_its_change():
     assert org.prob == pytest.approx(p2) and org.dprob == pytest.approx(p2 - 0.5)
     # the internal map holds what was sensed, cell by cell
     assert org.internal_map[s2.idx] == pytest.approx(s2.prob)
+
+
+@pytest.mark.parametrize("start,dnum,expect", [(10, -0.4, 8), (10, 0.6, 13), (12, 1.0, 15), (3, -1.0, 1)])
+def test_an_effect_on_dnum_objects_among_the_winners_changes_the_attention(start, dnum, expect):
+    """One instinct with a NUM_OBJECTS' effect: every stimulus it fires on reacts with that
+    effect alone (Eq. 3 over one rule), so the winners' mean is ``dnum`` and the attention
+    becomes round(N + dnum x hi(NUM_OBJECTS')) within [1, 15] (hi 5; SPEC section 8): 10 -
+    2 = 8, 10 + 3 = 13, 12 + 5 capped at 15, 3 - 5 floored at 1. The next decision ranks
+    that many winners."""
+    rule = f"IF prob IS large_pos THEN ddist IS large_neg AND dnum_objects IS {dnum}"
+    sc = _scenario(num_objects=start, instincts=[rule], longterm_rules=[], separation=False)
+    w = World(sc)
+    org = make_org(sc, w, "v0")
+    stim = w.sense("v0")
+    first = org.decide(stim)
+    assert len(first.winners) == start and org.num_objects == expect
+    assert first.move.attention == expect
+    assert len(org.decide(stim).winners) == expect
+
+
+def test_an_internal_longterm_rule_reacts_to_the_orgs_state():
+    """An internal long-term rule (an internal instinct, SPEC section 9) reacts to the ORG's
+    own state after self-reflection. Its condition PROB 0.5 is the ORG's PROB (the mean P_ND
+    sensed, 0.5 under a uniform prior of 0.5), so it fires, and its effects are its own
+    (Eq. 3 over one rule): NUM_OBJECTS' 0.6 makes the attention round(10 + 0.6 x 5) = 13,
+    and DPOS 0.25 east adds 0.25 x hi(DPOS) = 0.25 x 2 steps to the velocity requested.
+    With no constraint rule self-reflection leaves the intended velocity as it is."""
+    rule = "internal longterm: IF prob IS 0.5 THEN dpos IS 0.25,0,0 AND dnum_objects IS 0.6"
+    sc = _scenario(0.5, self_reflect=True, longterm_rules=[SEED_LONGTERM_RULE, rule])
+    w = World(sc)
+    org = make_org(sc, w, "v0")
+    d = org.decide(w.sense("v0"))
+    assert org.prob == pytest.approx(0.5)
+    assert org.num_objects == 13 and d.move.attention == 13
+    assert np.subtract(d.requested, d.intended) == pytest.approx([0.25 * 2.0 * STEP, 0.0])
+    assert d.predicted_change is None
+    # the same ORG without the rule: the same intended velocity, nothing added
+    base = _scenario(0.5, self_reflect=True, longterm_rules=[SEED_LONGTERM_RULE])
+    w = World(base)
+    b = make_org(base, w, "v0").decide(w.sense("v0"))
+    assert b.requested == pytest.approx(d.intended) and b.move.attention == 10
+
+
+def test_the_decision_records_its_winners_centroid_and_the_predicted_change():
+    """The record of a decision: the centroid is the mean position of the winners, and
+    with one constraint rule (condition: an intended change c, effect: the actual change f)
+    self-reflection predicts f for any intended change it matches (Eq. 3 over one rule)
+    and requests v_prev + (delta + f) / 2 (SPEC section 9), delta = intended - v_prev."""
+    from org_agent.decision import CONSTRAINT_TYPE
+    from org_agent.properties import P
+    from org_agent.symbols import MemoryObject, PropertyObject
+
+    sc = _scenario(0.5, self_reflect=True, longterm_rules=[])
+    w = World(sc)
+    org = make_org(sc, w, "v0")
+    stim = w.sense("v0")
+    ref = make_org(sc, w, "v0").decide(stim)
+    delta = np.asarray(ref.intended) - np.asarray(stim.vessel.velocity[:2])
+    f = np.array([120.0, -80.0])
+    org.core.learn(MemoryObject(PropertyObject(CONSTRAINT_TYPE).set(P.DPOS, [*delta, 0.0]),
+                                PropertyObject(CONSTRAINT_TYPE).set(P.DPOS, [*f, 0.0]), origin="constraint"), 0)
+    d = org.decide(stim)
+    pos = {int(c): stim.pos[k] for k, c in enumerate(stim.idx)}
+    assert d.centroid == pytest.approx(tuple(np.mean([pos[int(c)] for c in d.winners], axis=0)))
+    assert len(d.winners) == 10 and d.intended == pytest.approx(ref.intended)
+    assert d.predicted_change == pytest.approx(tuple(f))
+    v_prev = np.asarray(stim.vessel.velocity[:2])
+    assert d.requested == pytest.approx(tuple(v_prev + (delta + f) / 2.0))
+    assert d.move.velocity == d.requested
