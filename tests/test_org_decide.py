@@ -146,3 +146,50 @@ def test_the_decision_records_its_winners_centroid_and_the_predicted_change():
     v_prev = np.asarray(stim.vessel.velocity[:2])
     assert d.requested == pytest.approx(tuple(v_prev + (delta + f) / 2.0))
     assert d.move.velocity == d.requested
+
+
+def _nothing_sensed(stim):
+    """``stim`` with no cell in it (a vessel whose T_virtual holds no cell centre)."""
+    import dataclasses
+
+    e = np.zeros(0)
+    return dataclasses.replace(stim, idx=np.zeros(0, dtype=np.int64), pos=np.zeros((0, 3)), dist=e, bearing=e,
+                               dtheta=e, se=e, prob=e, last_iter=np.zeros(0, dtype=np.int64),
+                               rxss=np.zeros(0, dtype=bool))
+
+
+def test_an_org_that_has_sensed_nothing_keeps_its_course_at_scale_one():
+    """Nothing sensed yet: the internal map holds no known cell, so PROB's scale is 1 (no
+    most probable cell to be relative to); nothing reacts and no goal is remembered, so
+    the ORG keeps its last velocity. The record says so: no winners, no centroid, an
+    empty strength table, the iteration and the number sensed (0)."""
+    sc = _scenario(0.5)
+    w = World(sc)
+    org = make_org(sc, w, "v0")
+    stim = _nothing_sensed(w.sense("v0"))
+    d = org.decide(stim)
+    assert d.prob_scale == 1.0 and org.prob is None
+    assert d.iteration == stim.iteration == 0 and d.n_sensed == 0 and d.n_reacting == 0
+    assert len(d.winners) == 0 and d.centroid is None and d.winner_strengths.shape == (0, 0)
+    assert d.requested == pytest.approx(tuple(stim.vessel.velocity[:2])) and d.lt_goals == 0
+    # then a real sensing: the scale is 1 / the most probable cell known, 1 / 0.5
+    w.step({"v0": Move((0.0, 300.0), 10.0)})
+    s2 = w.sense("v0")
+    d2 = org.decide(s2)
+    assert d2.iteration == s2.iteration == 1 and d2.n_sensed == s2.n > 0
+    assert d2.prob_scale == pytest.approx(1.0 / float(np.max(s2.prob)))
+
+
+def test_with_min_rt_stimuli_zero_a_remembered_goal_alone_steers_an_org_that_senses_nothing():
+    """``min_rt_stimuli`` 0: an ORG with no reacting stimulus is not idle, and its
+    long-term reaction alone sets the velocity: one goal 25 km due east through the
+    seed's distance-free long-term rule is a full step east (DIST' -1)."""
+    sc = _scenario(0.5, longterm_rules=[SEED_LONGTERM_RULE], min_rt_stimuli=0)
+    w = World(sc)
+    org = make_org(sc, w, "v0")
+    g = static_goal((33000.0, 8000.0, -30.0), 0.9)
+    g.origin = "goal"
+    org.core.learn(g, 0)
+    d = org.decide(_nothing_sensed(w.sense("v0")))
+    assert d.lt_goals == 1 and d.n_reacting == 0
+    assert d.requested == pytest.approx((STEP, 0.0))
