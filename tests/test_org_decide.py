@@ -193,3 +193,17 @@ def test_with_min_rt_stimuli_zero_a_remembered_goal_alone_steers_an_org_that_sen
     d = org.decide(_nothing_sensed(w.sense("v0")))
     assert d.lt_goals == 1 and d.n_reacting == 0
     assert d.requested == pytest.approx((STEP, 0.0))
+
+
+def test_a_stimulus_firing_exactly_at_min_firing_reacts():
+    """``min_firing``: a stimulus reacts if a rule fires on it at least this strongly. At
+    a threshold equal to the strongest firing, the stimuli firing that strongly react
+    and every other does not."""
+    sc = _scenario(0.5)
+    w = World(sc)
+    stim = w.sense("v0")
+    top = float(make_org(sc, w, "v0").decide(stim).winner_indicator[0])
+    at = _scenario(0.5, min_firing=top)
+    d = make_org(at, w, "v0").decide(stim)
+    assert d.n_reacting >= 1 and float(d.winner_indicator.min()) == top
+    assert len(d.winners) == d.n_reacting

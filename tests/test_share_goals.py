@@ -94,3 +94,26 @@ def test_a_shared_goal_draws_the_receiver_through_the_designers_rule():
     m = math.exp(-20.0 * (500.0 / 13000.0) ** 2) * math.exp(-5.0 * 0.1 ** 2)
     assert n == 1 and [x for _, x in trace] == pytest.approx([m])
     assert v[0] > 0 and v[1] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_a_goal_that_replaces_another_in_a_full_row_is_offered_too():
+    """With the long-term row full a new goal replaces the least relevant one (LEARN,
+    SPEC section 7): that is a new goal as much as a created one, and it is offered in
+    its iteration with its cell."""
+    sc = _scenario(max_lt_clusters=2)
+    w = World(sc, sharing="map+rules")
+    a = make_org(sc, w, "v0")
+    for _ in range(60):
+        n0 = len(a.core.history)
+        d = a.decide(w.sense("v0"))
+        new = [e for e in a.core.history[n0:] if e["row"] == "lt" and e["origin"] == "goal"
+               and e["event"] in ("created", "replaced")]
+        offered = a.fresh_rules()
+        assert len(offered) == len(new)
+        if new and new[-1]["event"] == "replaced":
+            row = a.core.rows["lt"]
+            assert offered[-1]["cell"] == row.items[new[-1]["slot"]].cell >= 0
+            break
+        w.step({"v0": d.move})
+    else:
+        pytest.fail("no goal replaced another in 60 iterations")
