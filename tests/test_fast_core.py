@@ -253,12 +253,21 @@ def test_a_constraint_merged_keeps_the_stimuli_plan(triangular):
             known = core.can_react(IRT)
             assert core.learn(cons, k + 1)["event"] == "merged"
             # the constraint rule is a rule before and after: REACT's slots for stimuli stay
-            assert row.reaction_plan(space, RT) is kept and "types" in row._eplans and known
+            assert row.reaction_plan(space, RT) is kept and known
+            assert "types" in row._eplans and "sel" in row._eplans
             _same(core.react(SensedBatch(stim)), _reference_react(core, batch))
             cplan = row.reaction_plan(space, IRT)[0]
             assert np.array_equal(cplan.E[:, :2], np.array([[m.effect.values[c] for c in cplan.cols[:2]]
                                                             for m in row.items if m.condition.type == IRT]))
         assert built.count(RT) == 0
+        # a new constraint rule (far from the merged one) in a new last slot: the
+        # stimuli's plan and slots stay too
+        kept = row.reaction_plan(space, RT)
+        far = MemoryObject(PropertyObject(IRT).set(P.DPOS, [-3000.0, 2500.0, 0.0]),
+                           PropertyObject(IRT).set(P.DPOS, [-2500.0, 2000.0, 0.0]), origin="constraint")
+        assert core.learn(far, 8)["event"] == "created"
+        assert row.reaction_plan(space, RT) is kept
+        _same(core.react(SensedBatch(stim)), _reference_react(core, batch))
         built.clear()
         assert core.learn(_random_rule(space, rng), 9)["event"] in ("created", "replaced")
         _same(core.react(SensedBatch(stim)), _reference_react(core, batch))
