@@ -129,8 +129,9 @@ class Row:
             self._eplans = {}
             return
         drop = {int(t) for t in types}
+        kept = ("sel", "types") if same_slots else ()
         self._eplans = {k: v for k, v in self._eplans.items()
-                        if (same_slots and k in ("sel", "types")) or (isinstance(k, tuple) and _plan_type(k) not in drop)}
+                        if k in kept or (isinstance(k, tuple) and _plan_type(k) not in drop)}
 
     def effect_types(self) -> frozenset:
         """The condition types of the clusters with an effect (an input of another type

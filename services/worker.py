@@ -77,7 +77,8 @@ from world.sonar.table import SETable
 from world.world import VesselState, WorldSnapshot
 
 __all__ = ["jobs_per_worker", "JOBS_PER_WORKER", "job_to_bytes", "shared_job_to_bytes", "run_job",
-           "result_from_bytes", "fork_runner", "spawn_runner", "pool_runner", "main", "SharedArrays", "SharedError", "attach", "shm_root", "sweep_stale", "SHM_PREFIX"]
+           "result_from_bytes", "fork_runner", "spawn_runner", "pool_runner", "main", "SharedArrays", "SharedError",
+           "attach", "shm_root", "sweep_stale", "SHM_PREFIX"]
 
 log = logging.getLogger("orgsearch.worker")
 

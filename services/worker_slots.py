@@ -4,8 +4,8 @@ Every agent process on a host forks its own workers (:mod:`services.worker`); wi
 bound, P agent processes speculating together run 3 P alternates at once on the host's
 cores. A worker may run a job only while its parent holds one of the host's N slots: N
 lock files in one directory under ``/dev/shm`` (``orgsearch-slots``, shared by every
-agent process and run on the host), each taken with an exclusive ``flock``. The kernel drops a lock when its holder exits, so a killed agent process
-leaves no slot taken.
+agent process and run on the host), each taken with an exclusive ``flock``. The kernel
+drops a lock when its holder exits, so a killed agent process leaves no slot taken.
 
 A parent never waits for a slot while it holds a worker whose result it has not read
 (the worker could block on a full pipe): :meth:`HostSlots.run` starts workers while

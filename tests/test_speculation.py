@@ -220,7 +220,8 @@ def test_a_modify_experiment_moves_one_condition_of_one_existing_rule(setup):
         new = _mo_from_state(e.rule)
         assert np.array_equal(new.effect.values, orig.effect.values)
         diff = np.flatnonzero(~np.isclose(new.condition.values, orig.condition.values))
-        props = {p for p in orig.condition.props() if np.any(np.isin(np.arange(space.cols(p).start, space.cols(p).stop), diff))}
+        props = {p for p in orig.condition.props()
+                 if np.any(np.isin(np.arange(space.cols(p).start, space.cols(p).stop), diff))}
         assert len(props) == 1
         p = props.pop()
         c = space.cols(p)
