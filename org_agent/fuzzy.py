@@ -21,6 +21,8 @@ divided by the number of clusters with an effect (bestMatch).
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 
 from org_agent.properties import GAUSSIAN, PropertySpace
@@ -227,19 +229,37 @@ class MembershipPlan:
         self.live = st.live
         if not self.live:
             return
-        cols, W, lo, hi, gcols = st.cols, st.W, st.lo, st.hi, st.gcols
-        V = np.asarray(v_vals, dtype=float)[:, cols]
-        r = np.maximum(np.maximum(np.abs(hi - V), np.abs(lo - V)), _TINY)
-        A = np.where(gcols, st.sigma / (r * r), 0.0) * W  # (J, C')
-        self.cols, self.lo, self.hi, self.W = cols, lo, hi, W
-        self.A, self.AV = A, A * V
-        self.c = (A * V * V).sum(axis=1)[None, :]
+        self.cols, self.lo, self.hi, self.W = st.cols, st.lo, st.hi, st.W
         self.all_gauss = st.all_gauss
         if not self.all_gauss:
-            other = st.other
-            self.other, self.o_space, self.o_V, self.o_cols = other, space, V[:, other], cols[other]
-            self.o_W = st.o_W
+            self.other, self.o_space, self.o_cols, self.o_W = st.other, space, st.cols[st.other], st.o_W
         self.pa = st.pa
+        self.structure = st
+        self._set_values(np.asarray(v_vals, dtype=float)[:, st.cols])
+
+    def _set_values(self, V) -> None:
+        """What depends on the clusters' values V (J, C') over the plan's columns."""
+        st = self.structure
+        r = np.maximum(np.maximum(np.abs(st.hi - V), np.abs(st.lo - V)), _TINY)
+        A = np.where(st.gcols, st.sigma / (r * r), 0.0) * st.W  # (J, C')
+        self.V, self.A, self.AV = V, A, A * V
+        self.c = (A * V * V).sum(axis=1)[None, :]
+        if not self.all_gauss:
+            self.o_V = V[:, st.other]
+
+    def patched(self, k: int, v_row) -> "MembershipPlan":
+        """This plan with cluster ``k``'s condition values replaced by ``v_row`` (C,), its
+        active set and type as they were (a rule merged into a rule on the properties it
+        has), and nothing built again but what depends on the values: the values in the
+        layout a plan built anew has them (``copy("K")``), through the same operations,
+        so the same bits."""
+        new = copy.copy(self)
+        V = self.V.copy("K")
+        V[k] = np.asarray(v_row, dtype=float)[self.cols]
+        new._set_values(V)
+        _freeze(new.V, new.A, new.AV, new.c)
+        new._ws = {}  # the tiles of c
+        return new
 
     def workspace(self, B: int, C: int) -> dict:
         """Arrays for blocks of up to ``B`` inputs: c and p alive tiled to (B, J), so their
@@ -323,6 +343,11 @@ class MembershipPlan:
         return out
 
 
+def _freeze(*arrays) -> None:
+    for a in arrays:
+        a.setflags(write=False)
+
+
 def column_bounds(U):
     """Per-column minimum and maximum of ``U`` (S, C'), NaN ignored."""
     return np.fmin.reduce(U, axis=0), np.fmax.reduce(U, axis=0)
@@ -338,6 +363,15 @@ class ReactionPlan:
         self.index = {int(c): k for k, c in enumerate(cols)}
         self.E = np.asarray(e_vals, dtype=float)[:, cols] * ecol[:, cols]
         self.D = ecol[:, cols].astype(float)
+
+    def patched(self, k: int, e_row) -> "ReactionPlan":
+        """This plan with cluster ``k``'s effect values replaced by ``e_row`` (C,), its
+        active set as it was: row k of E computed as :meth:`__init__` computes it."""
+        new = copy.copy(self)
+        new.E = self.E.copy("K")
+        new.E[k] = np.asarray(e_row, dtype=float)[self.cols] * self.D[k].astype(bool)
+        new.E.setflags(write=False)
+        return new
 
 
 def react_small(mplan: MembershipPlan, rplan: ReactionPlan, U):

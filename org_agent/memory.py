@@ -133,6 +133,34 @@ class Row:
         self._eplans = {k: v for k, v in self._eplans.items()
                         if k in kept or (isinstance(k, tuple) and _plan_type(k) not in drop)}
 
+    def values_changed(self, j: int) -> None:
+        """Cluster ``j``'s condition and effect values changed, and nothing else: its
+        active sets and type are as they were, and it had and has an effect (a rule
+        merged into a rule on the properties both have, e.g. the constraint rule learned
+        every iteration). The stacked arrays and REACT's plans for its type get the new
+        row (``MembershipPlan.patched``, ``ReactionPlan.patched``: the bits of plans built
+        anew) instead of being dropped; LEARN's and RECALL's plans over every cluster are
+        dropped, as :meth:`changed` drops them."""
+        mo = self.items[j]
+        if self._cache is not None:
+            cv, ca, types, ev, ea, has = self._cache
+            cv, ev = cv.copy(), ev.copy()
+            cv[j], ev[j] = mo.condition.values, mo.effect.values
+            self._cache = (cv, ca, types, ev, ea, has)
+        self._plans = {}
+        t = int(mo.condition.type)
+        sel = self._eplans.get(("sel", t))
+        pos = np.flatnonzero(sel == j) if sel is not None else ()
+        for key, got in list(self._eplans.items()):
+            if not isinstance(key, tuple) or key[0] == "sel" or _plan_type(key) != t:
+                continue
+            if len(pos) != 1:  # the slots are not known: built anew when asked
+                del self._eplans[key]
+            elif key[0] == "m":
+                self._eplans[key] = got.patched(int(pos[0]), mo.condition.values) if got.live else got
+            else:
+                self._eplans[key] = (got[0].patched(int(pos[0]), mo.effect.values), got[1])
+
     def effect_types(self) -> frozenset:
         """The condition types of the clusters with an effect (an input of another type
         matches none of them: REACT gives m 0, a null reaction)."""
@@ -377,8 +405,10 @@ class Core:
         mo.last_iter = iteration
         if len(row) == 0:
             return self._create(row, mo, iteration, 0.0)
-        m, _ = self.memberships(mo.condition.as_batch(), row, effect_only=False)
-        has_effect = mo.effect is not None and bool(mo.effect.active.any())
+        has_effect = not _no_effect(mo)
+        m = self._rule_memberships(mo, row) if has_effect else None
+        if m is None:
+            m, _ = self.memberships(mo.condition.as_batch(), row, effect_only=False)
         _, _, types, _, _, has = row.arrays()
         # a rule clusters with rules, a remembered stimulus with remembered stimuli, and
         # nothing merges into a static goal (a human-defined waypoint stays where it is)
@@ -408,6 +438,32 @@ class Core:
         ev["replaced_id"] = old_id
         return ev
 
+    def _rule_memberships(self, mo: MemoryObject, row: Row) -> np.ndarray | None:
+        """(1, J) memberships of a rule's condition to the row's clusters, as LEARN uses
+        them, through REACT's cached plan; None where that plan does not apply.
+
+        A rule merges only into a rule (LEARN masks the rest), and Eq. 2 gives 0 to a
+        cluster of another type, so only the rules of the input's type can count, and
+        those are the clusters of REACT's plan for that type (a constraint rule REACTed
+        to in self-reflection, then learned after the step: the plan is still cached).
+        When every cluster of that type is a rule, the whole row's plan compares the
+        same columns for them, through the same matrix products, so it gives them the
+        same bits. Otherwise (a cluster of that type without an effect could widen the
+        compared columns) None, and LEARN computes the whole row's."""
+        if self.variant != "text":
+            return None
+        t = mo.condition.type
+        sel = row.selection(True, t)
+        types = row.arrays()[2]
+        if sel.size != int(np.count_nonzero(types == t)):
+            return None
+        m = np.zeros((1, len(row)))
+        if sel.size:
+            plan = row.membership_plan(self.space, mo.condition.active, t, True)
+            if plan.live:
+                m[0, sel] = plan.membership(mo.condition.values[plan.cols][None, :])[0]
+        return m
+
     def _create(self, row: Row, mo: MemoryObject, iteration: int, m: float) -> dict:
         row.items.append(mo)
         row.ids.append(self._new_id())
@@ -420,14 +476,20 @@ class Core:
         effects = not (_no_effect(target) and mo.effect is None)
         had = not _no_effect(target)
         half = self.variant == "listing"
+        c_active = target.condition.active
+        e_active = None if target.effect is None else target.effect.active
         target.condition = _merge_objects(target.condition, mo.condition, m, half)
         if mo.effect is not None:
             target.effect = mo.effect.copy() if target.effect is None else _merge_objects(target.effect, mo.effect,
                                                                                          m, half)
         target.merge_count += 1
         target.last_iter = iteration
-        # a merge keeps the cluster's type; a rule merged into a rule keeps the slots of the rules
-        row.changed(effects, (target.condition.type,), had == (not _no_effect(target)))
+        if (had and self.variant == "text" and np.array_equal(c_active, target.condition.active)
+                and np.array_equal(e_active, target.effect.active)):
+            row.values_changed(j)  # a rule merged into a rule on the properties it has
+        else:
+            # a merge keeps the cluster's type; a rule merged into a rule keeps the slots of the rules
+            row.changed(effects, (target.condition.type,), had == (not _no_effect(target)))
         return self._event(row, j, row.ids[j], "merged", mo, iteration, m)
 
     def _decay(self, row: Row) -> None:

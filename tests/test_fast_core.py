@@ -517,9 +517,10 @@ def test_react_over_its_type_equals_react_over_every_rule(S):
 @pytest.mark.parametrize("triangular", [False, True])
 def test_a_merge_builds_the_next_plan_on_the_same_structure(triangular):
     """LEARN of a constraint merged every iteration (its values move, the row's active sets
-    and types stay): each memberships call builds a new plan, as the content changed, but
-    on the PlanStructure of the first (no new one), and gives the reference's bits; a rule
-    of another active set learned: a new structure, still the reference's bits."""
+    and types stay): each memberships call over the whole row builds a new plan, as the
+    content changed, but on the PlanStructure of the first (no new one), and gives the
+    reference's bits; LEARN itself compares through REACT's plan, patched (none built); a
+    rule of another active set learned: a new structure, still the reference's bits."""
     rng = np.random.default_rng(11)
     space = _space(triangular)
     core = _core(space, rng, n_rules=6)
@@ -546,12 +547,13 @@ def test_a_merge_builds_the_next_plan_on_the_same_structure(triangular):
                             PropertyObject(IRT).set(P.DPOS, [250.0 - 5 * k, -150.0, 0.0]), origin="constraint")
 
     check(cons(0))
+    core.react(cons(0).condition.as_batch())  # self-reflection's REACT: the constraint rules' plan
     fuzzy.MembershipPlan.__init__, fuzzy.PlanStructure.__init__ = plan, struct
     try:
         for k in range(1, 4):
             assert core.learn(cons(k), k)["event"] == "merged"  # the values of one cluster move
             check(cons(k + 1))
-        assert len(built) >= 3 and structures == []
+        assert len(built) == 3 and structures == []  # check's three; LEARN's plan was patched
         rule = _random_rule(space, rng)
         assert core.learn(rule, 9)["event"] in ("created", "replaced")  # a new active set in the row
         structures.clear()
@@ -559,3 +561,84 @@ def test_a_merge_builds_the_next_plan_on_the_same_structure(triangular):
         assert structures == [1]
     finally:
         fuzzy.MembershipPlan.__init__, fuzzy.PlanStructure.__init__ = orig_plan, orig_struct
+
+
+def test_learn_compares_a_rule_through_react_s_plan():
+    """LEARN of a rule needs its memberships to the rules of its type only (it merges a
+    rule into a rule, and Eq. 2 gives 0 to other types): through REACT's plan they are the
+    whole row's reference bits, 0 elsewhere. Where a cluster of that type has no effect
+    (a remembered stimulus) REACT's plan does not cover the type, and LEARN takes the
+    whole row's memberships; so does the listing's variant."""
+    rng = np.random.default_rng(17)
+    space = _space()
+    core = _core(space, rng, n_rules=6)
+    row = core.rows["rt"]
+    cv, ca, types, ev, ea = _by_hand(row)
+    has = ea.any(axis=1)
+    cons = MemoryObject(PropertyObject(IRT).set(P.DPOS, [310.0, -190.0, 0.0]),
+                        PropertyObject(IRT).set(P.DPOS, [240.0, -150.0, 0.0]), origin="constraint")
+    b = cons.condition.as_batch()
+    ref = _membership_1t(space, b.values, b.active, IRT, cv, ca, types)[0]
+    m = core._rule_memberships(cons, row)
+    assert m.shape == (1, len(row)) and (m[0] > 0.5).sum() == 1  # the constraint rule, close by
+    assert m[0].tobytes() == np.where(has, ref, 0.0).tobytes()
+    assert core._rule_memberships(_random_rule(space, rng), row) is None  # RT has a remembered stimulus
+    core.variant = "listing"
+    assert core._rule_memberships(cons, row) is None
+
+
+@pytest.mark.parametrize("triangular", [False, True])
+def test_a_rule_merged_on_its_properties_patches_react_s_plans(triangular):
+    """A rule merged into a rule on the properties it has (its values move; its active
+    sets and type stay): REACT's plans for its type are patched, none is built (neither
+    a MembershipPlan nor a ReactionPlan), and REACT stays the reference's bit for bit:
+    the constraint rules for self-reflection's one input, the external rules for 900
+    stimuli (a triangular DTHETA takes the element-wise path). A merge that adds a
+    property to the rule builds them anew."""
+    rng = np.random.default_rng(23)
+    space = _space(triangular)
+    core = _core(space, rng, n_rules=6)
+    row = core.rows["rt"]
+    rule = parse_rule("IF prob IS 0.37 AND dtheta IS 61 THEN ddist IS 0.23", space)
+    core.learn(rule, 1)
+    slot = len(row) - 1 if row.items[-1].condition is rule.condition else None
+    assert slot is not None
+    stim = _stimuli(space, rng, 900)
+    batch = stimulus_batch(stim)
+    one = PropertyObject(IRT).set(P.DPOS, [330.0, -190.0, 0.0]).as_batch()
+    built = []
+    orig_m, orig_r = fuzzy.MembershipPlan.__init__, fuzzy.ReactionPlan.__init__
+
+    def m_init(self, *a, **k):
+        built.append("m")
+        orig_m(self, *a, **k)
+
+    def r_init(self, *a, **k):
+        built.append("r")
+        orig_r(self, *a, **k)
+
+    def all_same():
+        _same(core.react(SensedBatch(stim)), _reference_react(core, batch))
+        _same(core.react(one), _reference_react(core, one))
+
+    all_same()
+    fuzzy.MembershipPlan.__init__, fuzzy.ReactionPlan.__init__ = m_init, r_init
+    try:
+        for k in range(3):
+            cons = MemoryObject(PropertyObject(IRT).set(P.DPOS, [300.0 + 13 * k, -200.0, 0.0]),
+                                PropertyObject(IRT).set(P.DPOS, [250.0 - 7 * k, -150.0, 0.0]), origin="constraint")
+            assert core._rule_memberships(cons, row) is not None
+            assert core.learn(cons, k + 2)["event"] == "merged"
+            assert built == []  # compared through REACT's plan, which was patched
+            near = parse_rule(f"IF prob IS {0.38 + 0.01 * k:.2f} AND dtheta IS {62 + k} THEN ddist IS 0.25", space)
+            ev = core.learn(near, k + 2)  # compared with the whole row (a remembered stimulus has RT)
+            assert ev["event"] == "merged" and ev["slot"] == slot
+            built.clear()
+            all_same()
+            assert built == []
+        wider = parse_rule("IF prob IS 0.4 AND dtheta IS 64 THEN ddist IS 0.25 AND dnum_objects IS 0.1", space)
+        assert core.learn(wider, 9)["slot"] == slot  # merged, with a property the rule lacked
+        all_same()
+        assert "m" in built and "r" in built
+    finally:
+        fuzzy.MembershipPlan.__init__, fuzzy.ReactionPlan.__init__ = orig_m, orig_r
