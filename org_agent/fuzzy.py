@@ -244,8 +244,10 @@ class MembershipPlan:
         A = np.where(st.gcols, st.sigma / (r * r), 0.0) * st.W  # (J, C')
         self.V, self.A, self.AV = V, A, A * V
         self.c = (A * V * V).sum(axis=1)[None, :]
+        _freeze(V, A, self.AV, self.c)  # a plan is shared by content: read-only, built or patched
         if not self.all_gauss:
             self.o_V = V[:, st.other]
+            _freeze(self.o_V)
 
     def patched(self, k: int, v_row) -> "MembershipPlan":
         """This plan with cluster ``k``'s condition values replaced by ``v_row`` (C,), its
@@ -257,7 +259,6 @@ class MembershipPlan:
         V = self.V.copy("K")
         V[k] = np.asarray(v_row, dtype=float)[self.cols]
         new._set_values(V)
-        _freeze(new.V, new.A, new.AV, new.c)
         new._ws = {}  # the tiles of c
         return new
 

@@ -621,7 +621,23 @@ def test_a_rule_merged_on_its_properties_patches_react_s_plans(triangular):
         _same(core.react(SensedBatch(stim)), _reference_react(core, batch))
         _same(core.react(one), _reference_react(core, one))
 
+    def layouts():  # the memory order of each plan's arrays (C and F contiguity), by key
+        out = {}
+        for key, v in row._eplans.items():
+            for p in (v if isinstance(v, tuple) else (v,)):
+                arrays = ((p.E,) if isinstance(p, fuzzy.ReactionPlan) else
+                          (p.V, p.A, p.AV, p.c) if isinstance(p, fuzzy.MembershipPlan) and p.live else ())
+                if arrays:
+                    out[key] = tuple((a.flags.c_contiguous, a.flags.f_contiguous) for a in arrays)
+        return out
+
+    # an internal input that shares no property with the constraint rules: a plan that is
+    # not live, which a patch must leave as it is
+    unrelated = PropertyObject(IRT).set(P.DTHETA, 12.0).as_batch()
     all_same()
+    _same(core.react(unrelated), _reference_react(core, unrelated))
+    assert any(isinstance(p, fuzzy.MembershipPlan) and not p.live for p in row._eplans.values())
+    built_layouts = layouts()
     fuzzy.MembershipPlan.__init__, fuzzy.ReactionPlan.__init__ = m_init, r_init
     try:
         for k in range(3):
@@ -630,14 +646,37 @@ def test_a_rule_merged_on_its_properties_patches_react_s_plans(triangular):
             assert core._rule_memberships(cons, row) is not None
             assert core.learn(cons, k + 2)["event"] == "merged"
             assert built == []  # compared through REACT's plan, which was patched
+            # the stacked arrays are patched too, not dropped, and hold the merged values
+            assert row._cache is not None
+            for got, want in zip(row._cache, _by_hand(row)):
+                assert got.tobytes() == want.tobytes()
+            # a patched plan is as read-only as a built one (plans are shared by content)
+            plans = [p for v in row._eplans.values() for p in (v if isinstance(v, tuple) else (v,))
+                     if isinstance(p, fuzzy.ReactionPlan) or isinstance(p, fuzzy.MembershipPlan) and p.live]
+            assert {type(p) for p in plans} == {fuzzy.MembershipPlan, fuzzy.ReactionPlan}
+            for p in plans:
+                arrays = (p.E,) if isinstance(p, fuzzy.ReactionPlan) else (p.V, p.A, p.AV, p.c)
+                arrays += () if isinstance(p, fuzzy.ReactionPlan) or p.all_gauss else (p.o_V,)
+                assert not any(a.flags.writeable for a in arrays)
             near = parse_rule(f"IF prob IS {0.38 + 0.01 * k:.2f} AND dtheta IS {62 + k} THEN ddist IS 0.25", space)
             ev = core.learn(near, k + 2)  # compared with the whole row (a remembered stimulus has RT)
             assert ev["event"] == "merged" and ev["slot"] == slot
             built.clear()
             all_same()
+            _same(core.react(unrelated), _reference_react(core, unrelated))
             assert built == []
+            # patched in the layout of the plans built anew (a C-ordered copy of the F-ordered
+            # values would send the products to another BLAS kernel, with other rounding)
+            now = layouts()
+            assert sum(len(set(now[key][0])) > 1 for key in now.keys() & built_layouts.keys()) >= 2  # one order
+            assert all(now[key] == built_layouts[key] for key in now.keys() & built_layouts.keys())
         wider = parse_rule("IF prob IS 0.4 AND dtheta IS 64 THEN ddist IS 0.25 AND dnum_objects IS 0.1", space)
+        assert core.can_react(IRT)
+        cons_plan = row.reaction_plan(space, IRT)
         assert core.learn(wider, 9)["slot"] == slot  # merged, with a property the rule lacked
+        # ... which drops the plans of its type only, and keeps the rules' slots
+        assert row.reaction_plan(space, IRT) is cons_plan
+        assert "sel" in row._eplans and "types" in row._eplans
         all_same()
         assert "m" in built and "r" in built
     finally:
