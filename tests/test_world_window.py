@@ -284,3 +284,31 @@ def test_a_ping_and_the_sense_of_its_state_share_one_geometry_and_it_is_read_onl
             getattr(stim, f)[0] = 0
     w.restore(snap)  # a new state object: its own geometry, from the snapshot's position
     _check_sense(w, "v0")
+
+
+@pytest.mark.parametrize("sharing", ["map", "none"])
+def test_the_other_vessels_a_vessel_senses(sharing):
+    """The others a vessel senses: every other active vessel within T_virtual (shared map)
+    or T_physical (sharing none) of it, inclusive, in vessel-id order, never itself; an
+    inactive vessel (a speculation alternate's world, a vessel gone) is not sensed, and a
+    world holding its own vessel alone senses none. Distances by hand from the starts."""
+    starts = [((30000.0, 30000.0), 0.0),   # v0, the sensing vessel
+              ((36000.0, 30000.0), 0.0),   # v1: 6 km east, exactly T_physical
+              ((30000.0, 44000.0), 0.0),   # v2: 14 km north
+              ((30000.0, 16000.0), 0.0),   # v3: 14 km south
+              ((46001.0, 30000.0), 0.0),   # v4: 16.001 km east, beyond T_virtual
+              ((30000.0, 33000.0), 0.0)]   # v5: 3 km north
+    w = World(_scenario((64000.0, 64000.0), vessels=starts), sharing=sharing)
+    w.reset(0)
+    near = ["v1", "v2", "v3", "v5"] if sharing == "map" else ["v1", "v5"]
+    s = w.sense("v0")
+    assert s.other_ids == near
+    assert s.others.tolist() == [list(w.vessels[v].position) for v in near]
+    w.active = ["v0", "v3", "v2", "v4"]  # order of the list does not matter; v1, v5 out
+    s = w.sense("v0")
+    assert s.other_ids == (["v2", "v3"] if sharing == "map" else [])
+    w.active = ["v0"]
+    s = w.sense("v0")
+    assert s.other_ids == [] and s.others.shape == (0, 3)
+    w.active = ["v5"]  # a vessel not in the world's active set still senses the active ones
+    assert w.sense("v0").other_ids == ["v5"]

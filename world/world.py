@@ -246,8 +246,10 @@ class World:
         # knows only what its own sensor reaches, those within T_physical (Table 3)
         reach = self.t_physical if self.sharing == "none" else self.t_virtual
         others, other_ids = [], []
-        for oid in self.vessel_ids:
-            if oid != vid and oid in self.active:
+        # in vessel-id order; a speculation alternate's world holds its own vessel alone
+        active = set(self.active) if self.active != [vid] else ()
+        for oid in (self.vessel_ids if active else ()):
+            if oid != vid and oid in active:
                 op = self.vessels[oid].position
                 if math.hypot(op[0] - st.position[0], op[1] - st.position[1]) <= reach:
                     others.append(op)
