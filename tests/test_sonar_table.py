@@ -202,3 +202,34 @@ def test_the_analytic_table_built_slice_by_slice_holds_the_equations_everywhere(
     assert t.depths[0] == 15.0 and t.depths[-1] == 195.0 and len(t.depths) == 13
     assert list(t.platform_x) == [2000.0, 6000.0, 10000.0, 14000.0, 18000.0, 22000.0]
     assert list(t.platform_y) == [2000.0, 6000.0, 10000.0, 14000.0, 18000.0]
+
+
+@pytest.mark.parametrize("contiguous", [True, False])
+def test_lookup_many_is_each_platform_s_lookup(contiguous):
+    """Several platforms' lookups in one go give, element by element, the values of each
+    platform's own lookup: over a table whose every entry differs, targets at arbitrary
+    bearings, ranges (also beyond the table's, clipped) and depths; also when the SE array
+    has no flat view (a transposed copy read back)."""
+    rng = np.random.default_rng(3)
+    shape = (3, 4, 2, 36, 12, 5)
+    se = rng.normal(0.0, 20.0, shape)
+    if not contiguous:
+        se = np.ascontiguousarray(se.transpose(5, 4, 3, 2, 1, 0)).transpose(5, 4, 3, 2, 1, 0)
+        assert not se.flags.c_contiguous
+    table = SETable(platform_x=np.array([1000.0, 3000.0, 5000.0]), platform_y=np.array([500.0, 1500.0, 2500.0, 3500.0]),
+                    sonar_depths=np.array([10.0, 60.0]), azimuths_deg=np.arange(0.0, 360.0, 10.0),
+                    ranges=np.linspace(0.0, 11000.0, 12), depths=np.array([15.0, 45.0, 75.0, 105.0, 135.0]), se=se)
+    platforms = [(900.0, 3600.0, 0.0), (4100.0, 1400.0, 55.0), (2999.0, 2001.0, 34.0), (5000.0, 0.0, 200.0)]
+    counts = [7, 0, 11, 5]
+    n = sum(counts)
+    bearing = rng.uniform(-180.0, 180.0, n)
+    dist = rng.uniform(-100.0, 13000.0, n)
+    depth_idx = rng.integers(0, 5, n)
+    got = table.lookup_many([p[0] for p in platforms], [p[1] for p in platforms], [p[2] for p in platforms],
+                            counts, bearing, dist, depth_idx)
+    want, s = [], 0
+    for (x, y, d), c in zip(platforms, counts):
+        want.append(table.lookup(x, y, d, bearing[s:s + c], dist[s:s + c], depth_idx[s:s + c]))
+        s += c
+    want = np.concatenate(want)
+    assert got.shape == (n,) and got.tobytes() == want.tobytes()

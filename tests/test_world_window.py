@@ -91,6 +91,10 @@ class WholeGridWorld(World):
         """A ping as it was: its own cells within T_physical, not those of the sense."""
         return ref_ping_pd(self, self.vessels[vid])
 
+    def _prepare_pings(self, order):
+        """No SE for the whole fleet in one lookup: each sense computes its own, vessel by
+        vessel (World._se), against which the windowed world's single lookup is checked."""
+
 
 def _same(a, b):
     a, b = np.asarray(a), np.asarray(b)

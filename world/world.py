@@ -282,10 +282,39 @@ class World:
         if hit is not None and hit[0] == order and len(hit[1]) == len(key) \
                 and all(a is b for a, b in zip(hit[1], key)):
             return hit[2]
+        self._predict_pings([v for v in order if not self._predicted(v)])
         pings = [self._predicted_pings(v) for v in order]
         fp = FleetPings(order, pings, self.pfa)
         self._fleet = (order, key, fp)
         return fp
+
+    def _predicted(self, oid: str) -> bool:
+        hit = self._pred.get(oid)
+        return hit is not None and hit[0] is self.vessels[oid]
+
+    def _predict_pings(self, oids) -> None:
+        """:meth:`_predicted_pings` of the vessels ``oids`` computed together: each one's
+        predicted states and their cells within T_physical as :meth:`ping_pd` finds them,
+        then one vectorised SE lookup (:meth:`_se_many`) and one Pd for all of them (the
+        values of one ping at a time, element by element), kept as it keeps them."""
+        if not oids:
+            return
+        states, geo = [], []
+        for oid in oids:
+            at = self.vessels[oid]
+            for _ in range(self.claims_steps):
+                at = filter_move(at, coast(at), self.step_m, self.inertia, self.grid.size, self.table.sonar_depths)
+                states.append(at)
+                geo.append(self._geometry(at, self.t_physical, inclusive=False))
+        counts = [g[0].size for g in geo]
+        idx, dist, bearing, dtheta = (np.concatenate([g[k] for g in geo]) for k in range(4))
+        pd = self._pd(self._se_many(states, counts, bearing, dist, dtheta, idx), idx)
+        bounds = np.cumsum([0] + counts)
+        k = 0
+        for oid in oids:
+            lo, hi = bounds[k], bounds[k + self.claims_steps]
+            self._pred[oid] = (self.vessels[oid], idx[lo:hi], pd[lo:hi])
+            k += self.claims_steps
 
     def _predicted_pings(self, oid: str) -> tuple[np.ndarray, np.ndarray]:
         """(the cells the next ``sensing.claims_steps`` pings of vessel ``oid`` reach, their
@@ -295,18 +324,9 @@ class World:
         VesselState, held here so that its identity cannot be reused): a step or a restore
         that gives ``oid`` another state computes anew. The arrays are private: callers
         index them (copies) and never write into them."""
-        st = self.vessels[oid]
-        hit = self._pred.get(oid)
-        if hit is not None and hit[0] is st:
-            return hit[1], hit[2]
-        cs, ps, at = [], [], st
-        for _ in range(self.claims_steps):
-            at = filter_move(at, coast(at), self.step_m, self.inertia, self.grid.size, self.table.sonar_depths)
-            c, q = self.ping_pd(at)
-            cs.append(c)
-            ps.append(q)
-        cells, pd = (cs[0], ps[0]) if len(cs) == 1 else (np.concatenate(cs), np.concatenate(ps))
-        self._pred[oid] = (st, cells, pd)
+        if not self._predicted(oid):
+            self._predict_pings([oid])
+        _, cells, pd = self._pred[oid]
         return cells, pd
 
     def step(self, moves: dict[str, Move]) -> dict[str, VesselState]:
@@ -321,7 +341,9 @@ class World:
             new[vid] = filter_move(st, move, self.step_m, self.inertia, self.grid.size, self.table.sonar_depths)
         self.vessels.update(new)
         self.iteration += 1
-        for vid in sorted(self.active):
+        order = sorted(self.active)
+        self._prepare_pings(order)
+        for vid in order:
             self._ping(vid)
         self._mark_sensed()
         return {vid: self.vessels[vid] for vid in sorted(self.active)}
@@ -382,6 +404,32 @@ class World:
         base = self.table.lookup(st.position[0], st.position[1], st.sonar_depth_m, bearing, dist,
                                  self.depth_idx[idx])
         return base + directional_gain(dtheta, self.gain_table)
+
+    def _se_many(self, states, counts, bearing, dist, dtheta, idx) -> np.ndarray:
+        """:meth:`_se` for several states at once: state k for the next ``counts[k]`` of the
+        concatenated cells (one vectorised table lookup; the same values, element by
+        element)."""
+        base = self.table.lookup_many([st.position[0] for st in states], [st.position[1] for st in states],
+                                      [st.sonar_depth_m for st in states], counts, bearing, dist,
+                                      self.depth_idx[idx])
+        return base + directional_gain(dtheta, self.gain_table)
+
+    def _prepare_pings(self, order) -> None:
+        """The SE over the cells within T_virtual of each vessel's state, for every vessel
+        of ``order`` whose state has none yet, in one vectorised lookup (:meth:`_se_many`):
+        the ping takes its cells within T_physical from it and the next sense reads the
+        rest (:meth:`_near_of`), the values one vessel's :meth:`_se` gives."""
+        todo = [n for n in (self._near_of(v, self.vessels[v]) for v in order) if n.se is None]
+        if not todo:
+            return
+        counts = [n.idx.size for n in todo]
+        se = self._se_many([n.state for n in todo], counts, *(np.concatenate([getattr(n, a) for n in todo])
+                                                              for a in ("bearing", "dist", "dtheta", "idx")))
+        se.setflags(write=False)
+        s = 0
+        for n, c in zip(todo, counts):
+            n.se = se[s:s + c]
+            s += c
 
     def _near_of(self, vid: str, st: VesselState) -> "_Near":
         """The cells within T_virtual of state ``st`` of vessel ``vid`` (inclusive,
@@ -460,14 +508,16 @@ class World:
     def _ping_cells(self, vid: str) -> tuple[np.ndarray, np.ndarray]:
         """(the cells vessel ``vid``'s ping reaches, their Pd): taken from the cells within
         T_virtual of its state (SensingSpec keeps T_virtual >= T_physical), which are
-        :meth:`ping_pd`'s cells and Pd bit for bit; the SE is kept for the sense."""
+        :meth:`ping_pd`'s cells and Pd bit for bit; their SE from the step's lookup for the
+        whole fleet (:meth:`_prepare_pings`), or else computed here and kept for the sense."""
         st = self.vessels[vid]
         near = self._near_of(vid, st)
         reach = near.dist < self.t_physical
         idx = near.idx[reach]
+        if near.se is not None:  # the step's lookup for every vessel (_prepare_pings)
+            return idx, self._pd(near.se[reach], idx)
         se = self._se(st, near.bearing[reach], near.dist[reach], near.dtheta[reach], idx)
-        if near.se is None:  # kept for the sense of this state
-            near.reach, near.se_reach = reach, se
+        near.reach, near.se_reach = reach, se  # kept for the sense of this state
         return idx, self._pd(se, idx)
 
     def _pd(self, se: np.ndarray, idx: np.ndarray) -> np.ndarray:

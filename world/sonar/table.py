@@ -98,6 +98,34 @@ class SETable:
         step = 360.0 / len(self.azimuths_deg)
         return np.mod(np.rint((az - self.azimuths_deg[0]) / step).astype(int), len(self.azimuths_deg))
 
+    def lookup_many(self, x, y, sonar_depth_m, counts, bearing_math_deg, range_m, depth_idx) -> np.ndarray:
+        """:meth:`lookup` for several platforms in one go: platform k at (x[k], y[k],
+        sonar_depth_m[k]) for the next ``counts[k]`` targets of the concatenated
+        (bearing, range, depth index). Each element is gathered and interpolated by the
+        same operations on the same numbers as in :meth:`lookup`, so the same values."""
+        ix = self.nearest(self.platform_x, np.asarray(x, dtype=float))
+        iy = self.nearest(self.platform_y, np.asarray(y, dtype=float))
+        isd = self.nearest(self.sonar_depths, np.asarray(sonar_depth_m, dtype=float))
+        ia = self.azimuth_index(bearing_math_deg)
+        r0, dr = self.ranges[0], self.ranges[1] - self.ranges[0]
+        fr = np.clip((np.asarray(range_m, dtype=float) - r0) / dr, 0.0, len(self.ranges) - 1.0)
+        i0 = np.minimum(fr.astype(int), len(self.ranges) - 2)
+        w = fr - i0
+        if not self.se.flags.c_contiguous:  # no flat view: platform by platform
+            out, s = np.empty(w.size), 0
+            for k, n in enumerate(counts):
+                block = self.se[ix[k], iy[k], isd[k]]
+                sl = slice(s, s + n)
+                out[sl] = block[ia[sl], i0[sl], depth_idx[sl]] * (1.0 - w[sl]) + block[ia[sl], i0[sl] + 1,
+                                                                                     depth_idx[sl]] * w[sl]
+                s += n
+            return out
+        _, ny, nsd, naz, nr, nd = self.se.shape
+        platform = ((ix * ny + iy) * nsd + isd) * (naz * nr * nd)
+        flat = np.repeat(platform, counts) + (ia * nr + i0) * nd + np.asarray(depth_idx)
+        se = self.se.reshape(-1)
+        return se[flat] * (1.0 - w) + se[flat + nd] * w
+
     def lookup(self, x: float, y: float, sonar_depth_m: float, bearing_math_deg, range_m,
                depth_idx) -> np.ndarray:
         """SE for targets at (bearing, horizontal range, depth index) from a platform at (x, y)."""
