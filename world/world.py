@@ -156,11 +156,11 @@ def default_starts(scenario: Scenario) -> list[tuple[tuple[float, float, float],
 class _Near:
     """What :meth:`World._near_of` keeps for one vessel state."""
 
-    __slots__ = ("state", "idx", "dist", "bearing", "dtheta", "reach", "se_reach", "se")
+    __slots__ = ("state", "idx", "dist", "bearing", "dtheta", "se")
 
     def __init__(self, state, idx, dist, bearing, dtheta):
         self.state, self.idx, self.dist, self.bearing, self.dtheta = state, idx, dist, bearing, dtheta
-        self.reach = self.se_reach = self.se = None
+        self.se = None
 
 
 class World:
@@ -450,17 +450,11 @@ class World:
         return near
 
     def _near_se(self, near: "_Near") -> np.ndarray:
-        """SE over the cells of ``near``: the ping's over the cells it reached, computed
-        over the others."""
+        """SE over the cells of ``near``: the step's lookup for the whole fleet
+        (:meth:`_prepare_pings`), else computed here (a state no step made: the start, a
+        restore) and kept."""
         if near.se is None:
-            st = near.state
-            if near.reach is None:
-                se = self._se(st, near.bearing, near.dist, near.dtheta, near.idx)
-            else:
-                far = ~near.reach
-                se = np.empty(near.idx.size)
-                se[near.reach] = near.se_reach
-                se[far] = self._se(st, near.bearing[far], near.dist[far], near.dtheta[far], near.idx[far])
+            se = self._se(near.state, near.bearing, near.dist, near.dtheta, near.idx)
             se.setflags(write=False)
             near.se = se
         return near.se
@@ -508,17 +502,12 @@ class World:
     def _ping_cells(self, vid: str) -> tuple[np.ndarray, np.ndarray]:
         """(the cells vessel ``vid``'s ping reaches, their Pd): taken from the cells within
         T_virtual of its state (SensingSpec keeps T_virtual >= T_physical), which are
-        :meth:`ping_pd`'s cells and Pd bit for bit; their SE from the step's lookup for the
-        whole fleet (:meth:`_prepare_pings`), or else computed here and kept for the sense."""
-        st = self.vessels[vid]
-        near = self._near_of(vid, st)
+        :meth:`ping_pd`'s cells and Pd bit for bit, with the SE the next sense reads
+        (:meth:`_near_se`)."""
+        near = self._near_of(vid, self.vessels[vid])
         reach = near.dist < self.t_physical
         idx = near.idx[reach]
-        if near.se is not None:  # the step's lookup for every vessel (_prepare_pings)
-            return idx, self._pd(near.se[reach], idx)
-        se = self._se(st, near.bearing[reach], near.dist[reach], near.dtheta[reach], idx)
-        near.reach, near.se_reach = reach, se  # kept for the sense of this state
-        return idx, self._pd(se, idx)
+        return idx, self._pd(self._near_se(near)[reach], idx)
 
     def _pd(self, se: np.ndarray, idx: np.ndarray) -> np.ndarray:
         """Pd of the cells ``idx`` at SE ``se``; false targets have Pd 0."""

@@ -103,26 +103,20 @@ class SETable:
         sonar_depth_m[k]) for the next ``counts[k]`` targets of the concatenated
         (bearing, range, depth index). Each element is gathered and interpolated by the
         same operations on the same numbers as in :meth:`lookup`, so the same values."""
+        depth_idx = np.asarray(depth_idx)
+        if not self.se.flags.c_contiguous:  # no flat view: platform by platform
+            bounds = np.cumsum([0, *counts])
+            parts = [self.lookup(x[k], y[k], sonar_depth_m[k], bearing_math_deg[a:b], range_m[a:b], depth_idx[a:b])
+                     for k, (a, b) in enumerate(zip(bounds[:-1], bounds[1:]))]
+            return np.concatenate(parts) if parts else np.zeros(0)
         ix = self.nearest(self.platform_x, np.asarray(x, dtype=float))
         iy = self.nearest(self.platform_y, np.asarray(y, dtype=float))
         isd = self.nearest(self.sonar_depths, np.asarray(sonar_depth_m, dtype=float))
         ia = self.azimuth_index(bearing_math_deg)
-        r0, dr = self.ranges[0], self.ranges[1] - self.ranges[0]
-        fr = np.clip((np.asarray(range_m, dtype=float) - r0) / dr, 0.0, len(self.ranges) - 1.0)
-        i0 = np.minimum(fr.astype(int), len(self.ranges) - 2)
-        w = fr - i0
-        if not self.se.flags.c_contiguous:  # no flat view: platform by platform
-            out, s = np.empty(w.size), 0
-            for k, n in enumerate(counts):
-                block = self.se[ix[k], iy[k], isd[k]]
-                sl = slice(s, s + n)
-                out[sl] = block[ia[sl], i0[sl], depth_idx[sl]] * (1.0 - w[sl]) + block[ia[sl], i0[sl] + 1,
-                                                                                     depth_idx[sl]] * w[sl]
-                s += n
-            return out
+        i0, w = self._range_bins(range_m)
         _, ny, nsd, naz, nr, nd = self.se.shape
         platform = ((ix * ny + iy) * nsd + isd) * (naz * nr * nd)
-        flat = np.repeat(platform, counts) + (ia * nr + i0) * nd + np.asarray(depth_idx)
+        flat = np.repeat(platform, counts) + (ia * nr + i0) * nd + depth_idx
         se = self.se.reshape(-1)
         return se[flat] * (1.0 - w) + se[flat + nd] * w
 
@@ -133,8 +127,13 @@ class SETable:
         iy = int(self.nearest(self.platform_y, y))
         block = self.se[ix, iy, self.sonar_depth_index(sonar_depth_m)]  # (naz, nr, nd)
         ia = self.azimuth_index(bearing_math_deg)
+        i0, w = self._range_bins(range_m)
+        return block[ia, i0, depth_idx] * (1.0 - w) + block[ia, i0 + 1, depth_idx] * w
+
+    def _range_bins(self, range_m) -> tuple[np.ndarray, np.ndarray]:
+        """(lower range bin, weight of the upper one) of each range: linear interpolation
+        between the table's evenly spaced ranges, clipped to them."""
         r0, dr = self.ranges[0], self.ranges[1] - self.ranges[0]
         fr = np.clip((np.asarray(range_m, dtype=float) - r0) / dr, 0.0, len(self.ranges) - 1.0)
         i0 = np.minimum(fr.astype(int), len(self.ranges) - 2)
-        w = fr - i0
-        return block[ia, i0, depth_idx] * (1.0 - w) + block[ia, i0 + 1, depth_idx] * w
+        return i0, fr - i0
