@@ -21,8 +21,6 @@ divided by the number of clusters with an effect (bestMatch).
 
 from __future__ import annotations
 
-import copy
-
 import numpy as np
 
 from org_agent.properties import GAUSSIAN, PropertySpace
@@ -255,7 +253,7 @@ class MembershipPlan:
         has), and nothing built again but what depends on the values: the values in the
         layout a plan built anew has them (``copy("K")``), through the same operations,
         so the same bits."""
-        new = copy.copy(self)
+        new = _clone(self)
         V = self.V.copy("K")
         V[k] = np.asarray(v_row, dtype=float)[self.cols]
         new._set_values(V)
@@ -344,6 +342,14 @@ class MembershipPlan:
         return out
 
 
+def _clone(obj):
+    """A shallow copy of a plan: its attributes, the same objects (``copy.copy`` without
+    the pickle protocol's round trip, which costs more than the patch it precedes)."""
+    new = object.__new__(type(obj))
+    new.__dict__.update(obj.__dict__)
+    return new
+
+
 def _freeze(*arrays) -> None:
     for a in arrays:
         a.setflags(write=False)
@@ -368,7 +374,7 @@ class ReactionPlan:
     def patched(self, k: int, e_row) -> "ReactionPlan":
         """This plan with cluster ``k``'s effect values replaced by ``e_row`` (C,), its
         active set as it was: row k of E computed as :meth:`__init__` computes it."""
-        new = copy.copy(self)
+        new = _clone(self)
         new.E = self.E.copy("K")
         new.E[k] = np.asarray(e_row, dtype=float)[self.cols] * self.D[k].astype(bool)
         new.E.setflags(write=False)

@@ -150,7 +150,7 @@ class Row:
         self._plans = {}
         t = int(mo.condition.type)
         sel = self._eplans.get(("sel", t))
-        pos = np.flatnonzero(sel == j) if sel is not None else ()
+        pos = [k for k, s in enumerate(sel.tolist()) if s == j] if sel is not None else ()
         for key, got in list(self._eplans.items()):
             if not isinstance(key, tuple) or key[0] == "sel" or _plan_type(key) != t:
                 continue

@@ -72,7 +72,11 @@ def _learn_rules(core: Core, texts, obj_type: int, origin: str) -> None:
 
 class Org:
     def __init__(self, scenario: Scenario, vessel_id: str, vessel_index: int, space: PropertySpace,
-                 n_cells: int, seed: int | None = None):
+                 n_cells: int, seed: int | None = None, designer_rules: bool = True):
+        """``designer_rules`` False: the memory starts empty, for a caller that loads a
+        state next (:meth:`load_state` replaces the whole memory, so the designer's rules
+        learned here would be thrown away; the idle ORG's rules, which no state carries,
+        are learned either way)."""
         self.scenario = scenario
         self.spec = scenario.org
         self.vessel_id = vessel_id
@@ -90,11 +94,12 @@ class Org:
         separation = o.separation_rules if o.separation else []
         self.core = Core(space, o.max_rt_clusters + len(separation), o.max_lt_clusters + lt_extra,
                          o.expansion_threshold, o.expansion_decay, o.variant)
-        _learn_rules(self.core, o.instincts, EXTERNAL | REACTIVE, "instinct")
-        _learn_rules(self.core, separation, PEER_TYPE, "instinct")
-        _learn_rules(self.core, lt_rules, EXTERNAL | LONGTERM, "rule")
-        for xyz in o.static_goals:
-            self.core.learn(static_goal(xyz), 0)
+        if designer_rules:
+            _learn_rules(self.core, o.instincts, EXTERNAL | REACTIVE, "instinct")
+            _learn_rules(self.core, separation, PEER_TYPE, "instinct")
+            _learn_rules(self.core, lt_rules, EXTERNAL | LONGTERM, "rule")
+            for xyz in o.static_goals:
+                self.core.learn(static_goal(xyz), 0)
         # the idle ORG's long-term rules, in a memory of their own (they react to the
         # goals remembered in self.core's long-term row)
         self.idle_core = None

@@ -226,3 +226,41 @@ def test_the_state_object_is_the_vessel_and_the_org_as_one_internal_property_obj
     sc2 = sc.model_copy(deep=True)
     sc2.speculation.enabled = False
     assert make_org(sc2, w, "v0").state_object(v).get(P.SPECULATE) == 0.0
+
+
+def test_an_org_from_a_state_holds_the_state_s_memory_alone_and_decides_as_its_source(setup):
+    """org_from_state builds the ORG without learning the designer's rules (the state's
+    memory replaces them): its memory is the state's cluster for cluster, even a state in
+    which a designer rule is gone, no event of the rules' creation is in its history,
+    the idle ORG's rules (no state carries them) are there, and it decides what the ORG
+    it came from decides, bit for bit."""
+    sc, w, org = setup
+    for _ in range(4):
+        d = org.decide(w.sense("v0"))
+        org.observe(w.step({"v0": d.move})["v0"])
+    st = org.to_state()
+    back = org_from_state(sc, w, st)
+    assert back.core.history == []
+    for name, row in org.core.rows.items():
+        got = back.core.rows[name]
+        assert (got.ids, got.capacity) == (row.ids, row.capacity)
+        for a, b in zip(got.items, row.items):
+            np.testing.assert_array_equal(a.condition.values, b.condition.values)
+    assert back.core.next_id == org.core.next_id
+    # a state without the first instinct: the rebuilt memory does not have it either
+    st2 = org.to_state()
+    rows = st2["knowledge"]["core"]["rows"]["rt"]
+    dropped = rows["ids"].pop(0)
+    rows["items"].pop(0)
+    assert dropped not in org_from_state(sc, w, st2).core.rows["rt"].ids
+    # the same decision from the same stimuli, bit for bit
+    stim = w.sense("v0")
+    d0, d1 = org.decide(stim), back.decide(stim)
+    assert d1.move.velocity == d0.move.velocity and d1.intended == d0.intended
+    np.testing.assert_array_equal(d1.winners, d0.winners)
+    # an empty memory when asked for, the idle ORG's rules learned all the same
+    sc2 = sc.model_copy(deep=True)
+    sc2.org.idle_longterm_rules = ["IF prob IS large_pos THEN ddist IS large_neg INTENT dprob IS large_neg"]
+    bare = make_org(sc2, w, "v0", designer_rules=False)
+    assert all(len(r) == 0 for r in bare.core.rows.values())
+    assert [mo.origin for mo in bare.idle_core.rows["lt"].items] == ["rule"]

@@ -233,3 +233,12 @@ def test_lookup_many_is_each_platform_s_lookup(contiguous):
         s += c
     want = np.concatenate(want)
     assert got.shape == (n,) and got.tobytes() == want.tobytes()
+    # targets in runs of 3 sharing a bearing and a range (a water column's depths): one
+    # bearing and range per run, the same values as the targets given one by one
+    runs = [2, 0, 4, 1]
+    cb, cd = rng.uniform(-180.0, 180.0, sum(runs)), rng.uniform(-100.0, 13000.0, sum(runs))
+    cdepth = rng.integers(0, 5, 3 * sum(runs))
+    args = ([p[0] for p in platforms], [p[1] for p in platforms], [p[2] for p in platforms], [3 * r for r in runs])
+    got = table.lookup_many(*args, cb, cd, cdepth, repeat=3)
+    want = table.lookup_many(*args, np.repeat(cb, 3), np.repeat(cd, 3), cdepth)
+    assert got.shape == (3 * sum(runs),) and got.tobytes() == want.tobytes()

@@ -408,11 +408,16 @@ class World:
     def _se_many(self, states, counts, bearing, dist, dtheta, idx) -> np.ndarray:
         """:meth:`_se` for several states at once: state k for the next ``counts[k]`` of the
         concatenated cells (one vectorised table lookup; the same values, element by
-        element)."""
+        element). The cells are whole columns, each column's depths one after the other
+        (what :meth:`_geometry` gives): bearing, distance and dTHETA are the column's, so
+        the table's azimuth and range bins (``SETable.lookup_many``'s ``repeat``) and the
+        directional gain are computed once per column and repeated over depth, the same
+        numbers."""
+        nz = self.grid.nz
         base = self.table.lookup_many([st.position[0] for st in states], [st.position[1] for st in states],
-                                      [st.sonar_depth_m for st in states], counts, bearing, dist,
-                                      self.depth_idx[idx])
-        return base + directional_gain(dtheta, self.gain_table)
+                                      [st.sonar_depth_m for st in states], counts, bearing[::nz], dist[::nz],
+                                      self.depth_idx[idx], repeat=nz)
+        return base + np.repeat(directional_gain(dtheta[::nz], self.gain_table), nz)
 
     def _prepare_pings(self, order) -> None:
         """The SE over the cells within T_virtual of each vessel's state, for every vessel
