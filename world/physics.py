@@ -66,32 +66,46 @@ def heading_deg(vx: float, vy: float, default: float = 0.0) -> float:
     return math.degrees(math.atan2(vy, vx))
 
 
-def snap_sonar_depth(depth_m: float, supported: np.ndarray) -> float:
-    supported = np.asarray(supported, dtype=float)
-    d = min(max(depth_m, supported.min()), supported.max())
-    return float(supported[np.abs(supported - d).argmin()])
+def snap_sonar_depth(depth_m: float, supported) -> float:
+    s = [float(v) for v in np.asarray(supported, dtype=float).ravel()]
+    d = min(max(depth_m, min(s)), max(s))
+    best = min(range(len(s)), key=lambda k: abs(s[k] - d))  # the first of equals, as argmin
+    return s[best]
+
+
+def _clip(x: float, lo: float, hi: float) -> float:
+    """np.clip of one float: NaN stays NaN, -0.0 at a bound of 0.0 becomes the bound."""
+    if x != x:
+        return x
+    x = x if x > lo else lo
+    return x if x < hi else hi
 
 
 def filter_move(state: VesselState, move: Move, step_m: float, inertia: float,
                 size: tuple[float, float, float], sonar_depths: np.ndarray) -> VesselState:
-    """The filtered state transition of one vessel."""
+    """The filtered state transition of one vessel. Component by component in Python
+    floats: the operations numpy applies element by element to the 2-vectors, so the same
+    bits (the magnitude through numpy's hypot, the zero request's direction through
+    numpy's cos and sin)."""
     move.validate()
-    vreq = np.asarray(move.velocity, dtype=float)
-    vprev = np.asarray(state.velocity[:2], dtype=float)
-    mag = float(np.hypot(*vreq))
+    rx, ry = float(move.velocity[0]), float(move.velocity[1])
+    px, py = float(state.velocity[0]), float(state.velocity[1])
+    mag = float(np.hypot(rx, ry))
     if mag == 0.0:
         h = math.radians(state.heading_deg)
         vreq = np.array([math.cos(h), math.sin(h)]) * step_m
+        rx, ry = float(vreq[0]), float(vreq[1])
     elif mag != step_m:
-        vreq = vreq / mag * step_m
-    v = (1.0 - inertia) * vreq + inertia * vprev
-    pos = np.asarray(state.position[:2], dtype=float) + v
-    clipped = np.clip(pos, [0.0, 0.0], [size[0], size[1]])
-    v = clipped - np.asarray(state.position[:2], dtype=float)
+        rx, ry = rx / mag * step_m, ry / mag * step_m
+    w = 1.0 - inertia
+    vx, vy = w * rx + inertia * px, w * ry + inertia * py
+    x0, y0 = float(state.position[0]), float(state.position[1])
+    cx, cy = _clip(x0 + vx, 0.0, float(size[0])), _clip(y0 + vy, 0.0, float(size[1]))
+    vx, vy = cx - x0, cy - y0
     return VesselState(
-        position=(float(clipped[0]), float(clipped[1]), 0.0),
-        velocity=(float(v[0]), float(v[1]), 0.0),
-        heading_deg=heading_deg(float(v[0]), float(v[1]), state.heading_deg),
+        position=(cx, cy, 0.0),
+        velocity=(vx, vy, 0.0),
+        heading_deg=heading_deg(vx, vy, state.heading_deg),
         sonar_depth_m=snap_sonar_depth(move.sonar_depth_m, sonar_depths),
         iteration=state.iteration + 1,
     )

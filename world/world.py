@@ -254,12 +254,12 @@ class World:
                 if math.hypot(op[0] - st.position[0], op[1] - st.position[1]) <= reach:
                     others.append(op)
                     other_ids.append(oid)
-        prob = self.view(vid)[idx].copy()
+        prob = self.view(vid).take(idx)  # a gather is a new array; take is the cheaper gather
         last = self.last_ping[vid] if self.sharing == "none" else self.last_ping_global
         if self.claims and self.sharing != "none":
             prob = self._claimed(vid, idx, prob)
-        return Stimuli(self.iteration, st, idx, self.positions[idx], dist, bearing, dtheta, se,
-                       prob, last[idx].copy(), self.rxss[idx],
+        return Stimuli(self.iteration, st, idx, self.positions.take(idx, axis=0), dist, bearing, dtheta, se,
+                       prob, last.take(idx), self.rxss.take(idx),
                        np.asarray(others, dtype=float).reshape(-1, 3), other_ids)
 
     def _claimed(self, vid: str, idx: np.ndarray, prob: np.ndarray) -> np.ndarray:
@@ -481,8 +481,9 @@ class World:
         iy = np.flatnonzero(np.abs(dy) <= radius + g.cell_y)
         rx, ry = dx[ix], dy[iy]
         d = np.hypot(rx[:, None], ry[None, :])
-        a, b = np.nonzero(d <= radius if inclusive else d < radius)  # C order: ascending (ix, iy)
-        return ix[a] * g.ny + iy[b], rx[a], ry[b], d[a, b]
+        inside = d <= radius if inclusive else d < radius
+        a, b = np.nonzero(inside)  # C order: ascending (ix, iy)
+        return ix[a] * g.ny + iy[b], rx[a], ry[b], d[inside]  # d[inside]: d[a, b], the same C order
 
     def _cells(self, cols: np.ndarray) -> np.ndarray:
         """Flat cell indices of the columns ``cols`` (ascending) at every depth: ascending."""
