@@ -139,3 +139,40 @@ def test_heading_after_a_filtered_move_by_hand():
     heading atan2(160, 240) = 33.69 degrees."""
     out = _filter((5000.0, 5000.0), (400.0, 0.0), (0.0, 400.0))
     assert out.heading_deg == pytest.approx(math.degrees(math.atan2(160.0, 240.0)))
+
+
+def test_the_filter_is_the_vector_equation_bit_for_bit():
+    """SPEC section 2's filter written as vectors (numpy, 2-vectors as the listing has
+    them): v_req scaled to the step s (a zero request along the heading), v = (1 - w)
+    v_req + w v_prev, the position clipped to the area and the velocity the displacement
+    made, the sonar depth clamped and snapped. The filter computes it component by
+    component in Python floats; every result is the vector form's, bit for bit: over
+    random states, zero and tiny requests, requests of exactly the step, starts on the
+    edges and positions that cross them (a -0.0 clipped at 0 is +0.0, as np.clip gives)."""
+    rng = np.random.default_rng(11)
+    sd = np.array([10.0, 30.0, 50.0, 70.0, 90.0, 110.0])
+    size, step, w = (16000.0, 8000.0, 195.0), 399.6, 0.6
+    for k in range(3000):
+        pos = (float(rng.uniform(-10, 16010)), float(rng.uniform(-10, 8010)), 0.0)
+        if k % 7 == 0:
+            pos = (0.0, 8000.0, 0.0)
+        vel = (*(float(v) for v in rng.normal(0, 300, 2)), 0.0)
+        req = [(0.0, 0.0), (step, 0.0), (-1e-300, 0.0), (0.0, -0.0)][k % 4] if k % 3 == 0 else \
+            tuple(float(v) for v in rng.normal(0, 400, 2))
+        depth = float(rng.uniform(-20, 200)) if k % 5 else 40.0  # 40: between 30 and 50, the first wins
+        st = VesselState(pos, vel, float(rng.uniform(-180, 180)), 30.0, k)
+        got = filter_move(st, Move(req, depth), step, w, size, sd)
+        vreq = np.asarray(req, dtype=float)
+        mag = float(np.hypot(*vreq))
+        if mag == 0.0:
+            h = math.radians(st.heading_deg)
+            vreq = np.array([math.cos(h), math.sin(h)]) * step
+        elif mag != step:
+            vreq = vreq / mag * step
+        v = (1.0 - w) * vreq + w * np.asarray(vel[:2])
+        clipped = np.clip(np.asarray(pos[:2]) + v, [0.0, 0.0], [size[0], size[1]])
+        v = clipped - np.asarray(pos[:2])
+        assert np.array(got.position[:2]).tobytes() == clipped.tobytes()
+        assert np.array(got.velocity[:2]).tobytes() == v.tobytes()
+        assert got.heading_deg == heading_deg(float(v[0]), float(v[1]), st.heading_deg)
+        assert got.sonar_depth_m == float(sd[np.abs(sd - min(max(depth, 10.0), 110.0)).argmin()])
