@@ -87,19 +87,23 @@ def longterm_reaction(core: Core, space: PropertySpace, org_xy, internal_map: np
                  if mo.effect is None and mo.condition.type == GOAL_TYPE and mo.origin != "static_goal"]
     if not goals:
         return None, 0, []
-    for j in goals:
-        mo = row.items[j]
-        pos = mo.condition.values[space.cols(P.POS)]
-        mo.condition.values[space.cols(P.DIST)] = float(np.hypot(pos[0] - org_xy[0], pos[1] - org_xy[1]))
-        if mo.cell >= 0 and np.isfinite(internal_map[mo.cell]):
-            mo.condition.values[space.cols(P.PROB)] = internal_map[mo.cell]
+    # every goal refreshed at once, the numbers goal by goal would give: DIST from the
+    # vessel, PROB the internal map's where the goal's cell is known (finite)
+    items = [row.items[j] for j in goals]
+    V = np.array([mo.condition.values for mo in items])  # (G, C), a copy
+    x, d, p = space.cols(P.POS).start, space.cols(P.DIST).start, space.cols(P.PROB).start
+    V[:, d] = np.hypot(V[:, x] - org_xy[0], V[:, x + 1] - org_xy[1])
+    cells = np.array([mo.cell for mo in items])
+    at = np.flatnonzero(cells >= 0)
+    if at.size:
+        prob = np.asarray(internal_map[cells[at]], dtype=float)
+        ok = np.isfinite(prob)
+        V[at[ok], p] = prob[ok]
+    for k, mo in enumerate(items):
+        mo.condition.values[d] = V[k, d]
+        mo.condition.values[p] = V[k, p]
     row.changed(effects=False)  # goals have no effect: the long-term rules' plans stay
-    if len(goals) == 1:  # np.stack of one row, without its Python
-        c = row.items[goals[0]].condition
-        batch = StimulusBatch(GOAL_TYPE, c.active[None, :].copy(), c.values[None, :].copy())
-    else:
-        batch = StimulusBatch(GOAL_TYPE, np.stack([row.items[j].condition.active for j in goals]),
-                              np.stack([row.items[j].condition.values for j in goals]))
+    batch = StimulusBatch(GOAL_TYPE, np.array([mo.condition.active for mo in items]), V)
     r = (core if rules is None else rules).react(batch)
     ddist, ok = r.effect(P.DDIST)
     keep = ok & (r.indicator >= min_m) & (r.indicator > 0)
