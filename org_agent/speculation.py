@@ -185,7 +185,8 @@ def run_alternate(job: SpecJob, scenario, table, own: bool = False) -> SpecResul
     from world.world import World
 
     t0, c0 = time.perf_counter(), time.process_time()
-    world = World(scenario, table, sharing=job.sharing, reset=False)  # the snapshot sets its state
+    # the snapshot sets its state; the score reads the map alone, so no measures
+    world = World(scenario, table, sharing=job.sharing, reset=False, measures=False)
     world.restore(job.snapshot, copy=not own)
     world.active = [job.vessel_id]
     org = org_from_state(scenario, world, job.org_state)

@@ -316,3 +316,35 @@ def test_the_other_vessels_a_vessel_senses(sharing):
     assert s.other_ids == [] and s.others.shape == (0, 3)
     w.active = ["v5"]  # a vessel not in the world's active set still senses the active ones
     assert w.sense("v0").other_ids == ["v5"]
+
+
+def test_a_world_without_measures_steps_and_senses_as_one_with_them():
+    """measures=False (a speculation alternate's world): restored from the same snapshot
+    and given the same moves, the map, the last pings, the vessels and every sense are the
+    same bits as the measuring world's; it holds no misses, pings or POS (a clear error)
+    and leaves the snapshot's sensed marks as they were. The cells' centres are one
+    read-only array shared by the worlds of a grid."""
+    sc = _scenario((30000.0, 20000.0), vessels=[((9000.0, 8000.0), 30.0), ((15000.0, 9000.0), 150.0)])
+    src = World(sc)
+    src.step({"v0": Move((300.0, 200.0), 10.0)})
+    snap = src.speculation_snapshot()
+    a, b = World(sc, reset=False), World(sc, reset=False, measures=False)
+    a.restore(snap)
+    b.restore(snap)
+    sensed0 = snap.sensed.copy()
+    moves = [{"v0": Move((300.0, 200.0), 10.0), "v1": Move((-400.0, 100.0), 30.0)}, {"v1": Move((0.0, -500.0), 50.0)}]
+    for it in range(5):
+        for vid in a.vessel_ids:
+            sa, sb = a.sense(vid), b.sense(vid)
+            for f in ("idx", "pos", "dist", "bearing", "dtheta", "se", "prob", "last_iter", "rxss", "others"):
+                _same(getattr(sa, f), getattr(sb, f))
+        assert a.step(moves[it % 2]) == b.step(moves[it % 2])
+        _same(a.p_global, b.p_global)
+        _same(a.last_ping_global, b.last_ping_global)
+    assert a.pings.sum() > 0 and a.miss.min() < 1.0  # the measuring world measured
+    assert b.miss is None and b.pings is None
+    _same(b.sensed, sensed0)
+    with pytest.raises(ValueError, match="no measures"):
+        b.pos()
+    assert a.positions is b.positions and not a.positions.flags.writeable
+    _same(a.positions, a.grid.positions())

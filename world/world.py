@@ -163,12 +163,32 @@ class _Near:
         self.se = None
 
 
+#: grid -> its cells' centres (n, 3), read-only: the same numbers for every world of that
+#: grid, built once per process (a speculation worker builds a world per alternate)
+_POSITIONS: dict[tuple, np.ndarray] = {}
+
+
+def _cell_positions(grid: Grid) -> np.ndarray:
+    key = (grid.nx, grid.ny, grid.nz, grid.cell_x, grid.cell_y, grid.depths.tobytes())
+    pos = _POSITIONS.get(key)
+    if pos is None:
+        if len(_POSITIONS) >= 8:
+            del _POSITIONS[next(iter(_POSITIONS))]
+        pos = grid.positions()
+        pos.setflags(write=False)
+        _POSITIONS[key] = pos
+    return pos
+
+
 class World:
     def __init__(self, scenario: Scenario, table: SETable | None = None, sharing: str = "map",
-                 reset: bool = True):
+                 reset: bool = True, measures: bool = True):
         """``reset=False``: for a world that :meth:`restore` sets at once (a speculation's
         alternate), the per-vessel maps of :meth:`reset` (two grid-wide arrays per vessel)
-        are not built only to be replaced; until a restore or reset the world has no state."""
+        are not built only to be replaced; until a restore or reset the world has no state.
+        ``measures=False``: the world keeps no measures (POS's misses, the pings per cell,
+        the sensed marks), which nothing of a speculation alternate reads; the map, the
+        last pings and the vessels are as they would be."""
         if sharing not in SHARING_MODES:
             raise ValueError(f"sharing must be one of {SHARING_MODES}, got {sharing!r}")
         self.scenario = scenario
@@ -183,7 +203,8 @@ class World:
         self.inertia = scenario.physics.inertia
         self.t_physical = scenario.sensing.t_physical_m
         self.t_virtual = scenario.sensing.t_virtual_m
-        self.positions = self.grid.positions()
+        self.measures = measures
+        self.positions = _cell_positions(self.grid)  # read-only, shared
         self._xc, self._yc, self._iz = self.grid.xc, self.grid.yc, np.arange(self.grid.nz)
         self.prior = self.grid.prior(scenario.grid)
         self.rxss = self.grid.false_target_mask(scenario.grid)
@@ -380,8 +401,11 @@ class World:
         self.last_ping_global = snap.fleet_last_ping()
         self.sensed = snap.sensed
         # a snapshot without the measures (older checkpoints) restarts them from "no ping"
-        self.miss = snap.miss if snap.miss is not None else np.ones(self.grid.n)
-        self.pings = snap.pings if snap.pings is not None else np.zeros(self.grid.n, dtype=np.int64)
+        if not self.measures:
+            self.miss = self.pings = None
+        else:
+            self.miss = snap.miss if snap.miss is not None else np.ones(self.grid.n)
+            self.pings = snap.pings if snap.pings is not None else np.zeros(self.grid.n, dtype=np.int64)
         self.vessels = dict(snap.vessels)
         self.active = list(snap.active)
 
@@ -397,6 +421,8 @@ class World:
     def pos(self) -> float:
         """POS: the probability that a target present at the start has been detected by
         now (:func:`world.measures.pos`)."""
+        if self.miss is None:
+            raise ValueError("this world keeps no measures (measures=False): it has no POS")
         return pos(self.prior, self.miss)
 
     # -- internals ---------------------------------------------------------------------
@@ -535,9 +561,12 @@ class World:
             view[idx] = bayes_no_detection(view[idx], pd, self.pfa)
             self.last_ping[vid][idx] = self.iteration
         self.last_ping_global[idx] = self.iteration
-        self.miss[idx] *= 1.0 - pd
-        self.pings[idx] += 1
+        if self.measures:
+            self.miss[idx] *= 1.0 - pd
+            self.pings[idx] += 1
 
     def _mark_sensed(self) -> None:
+        if not self.measures:
+            return
         for vid in self.active:
             self.sensed[self._near_of(vid, self.vessels[vid]).idx] = True
