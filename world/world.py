@@ -454,8 +454,11 @@ class World:
         if not todo:
             return
         counts = [n.idx.size for n in todo]
-        se = self._se_many([n.state for n in todo], counts, *(np.concatenate([getattr(n, a) for n in todo])
-                                                              for a in ("bearing", "dist", "dtheta", "idx")))
+        fields = ("bearing", "dist", "dtheta", "idx")
+        # one vessel (a speculation alternate): its arrays as they are, not concatenated copies
+        cells = [getattr(todo[0], a) for a in fields] if len(todo) == 1 else \
+            [np.concatenate([getattr(n, a) for n in todo]) for a in fields]
+        se = self._se_many([n.state for n in todo], counts, *cells)
         se.setflags(write=False)
         s = 0
         for n, c in zip(todo, counts):
