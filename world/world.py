@@ -206,7 +206,6 @@ class World:
         self.measures = measures
         self.positions = _cell_positions(self.grid)  # read-only, shared
         self._xc, self._yc, self._iz = self.grid.xc, self.grid.yc, np.arange(self.grid.nz)
-        self.prior = self.grid.prior(scenario.grid)
         self.rxss = self.grid.false_target_mask(scenario.grid)
         # the table's depth row of every cell: the same for every column, so found per
         # level and repeated (not a cells x table-depths array of distances)
@@ -228,6 +227,16 @@ class World:
             self.reset(scenario.run.seed)
         else:
             self.seed = scenario.run.seed
+
+    @property
+    def prior(self) -> np.ndarray:
+        """The grid's prior P_T (flat), computed at first use and kept (read-only): a
+        speculation alternate's world, which never resets and keeps no POS, never asks."""
+        p = self.__dict__.get("_prior")
+        if p is None:
+            p = self._prior = self.grid.prior(self.scenario.grid)
+            p.setflags(write=False)
+        return p
 
     # -- Gym-like contract -------------------------------------------------------------
     def reset(self, seed: int | None = None) -> dict[str, VesselState]:
@@ -290,7 +299,7 @@ class World:
         fleet's pings are summed by cell once per state of the fleet, in odds form
         (world.claims): each sensing vessel takes its cells' sums less its own ping."""
         if all(v == vid for v in self.active):  # no other vessel (a speculation alternate)
-            return np.array(prob, dtype=float)
+            return prob  # the sense's own gather, which nothing else holds
         return self._fleet_pings().claimed(vid, idx, prob)
 
     def _fleet_pings(self) -> FleetPings:
