@@ -176,3 +176,9 @@ def test_the_filter_is_the_vector_equation_bit_for_bit():
         assert np.array(got.velocity[:2]).tobytes() == v.tobytes()
         assert got.heading_deg == heading_deg(float(v[0]), float(v[1]), st.heading_deg)
         assert got.sonar_depth_m == float(sd[np.abs(sd - min(max(depth, 10.0), 110.0)).argmin()])
+    # a start at x = -0.0 going due north: -0.0 + -0.0 is -0.0, which np.clip makes +0.0
+    st = VesselState((-0.0, 4000.0, 0.0), (-0.0, 400.0, 0.0), 90.0, 30.0)
+    got = filter_move(st, Move((-0.0, 400.0), 30.0), 400.0, w, size, sd)
+    assert np.array(got.position[:2]).tobytes() == np.clip(np.array([-0.0, 4400.0]), [0.0, 0.0],
+                                                           [size[0], size[1]]).tobytes()
+    assert math.copysign(1.0, got.position[0]) == 1.0
