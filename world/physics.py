@@ -67,7 +67,7 @@ def heading_deg(vx: float, vy: float, default: float = 0.0) -> float:
 
 
 def snap_sonar_depth(depth_m: float, supported) -> float:
-    s = [float(v) for v in np.asarray(supported, dtype=float).ravel()]
+    s = np.asarray(supported, dtype=float).ravel().tolist()
     d = min(max(depth_m, min(s)), max(s))
     best = min(range(len(s)), key=lambda k: abs(s[k] - d))  # the first of equals, as argmin
     return s[best]

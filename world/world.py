@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -228,14 +229,12 @@ class World:
         else:
             self.seed = scenario.run.seed
 
-    @property
+    @cached_property
     def prior(self) -> np.ndarray:
         """The grid's prior P_T (flat), computed at first use and kept (read-only): a
         speculation alternate's world, which never resets and keeps no POS, never asks."""
-        p = self.__dict__.get("_prior")
-        if p is None:
-            p = self._prior = self.grid.prior(self.scenario.grid)
-            p.setflags(write=False)
+        p = self.grid.prior(self.scenario.grid)
+        p.setflags(write=False)
         return p
 
     # -- Gym-like contract -------------------------------------------------------------
@@ -247,8 +246,8 @@ class World:
         self.last_ping = {vid: np.zeros(self.grid.n, dtype=np.int64) for vid in self.vessel_ids}
         self.last_ping_global = np.zeros(self.grid.n, dtype=np.int64)
         self.sensed = np.zeros(self.grid.n, dtype=bool)
-        self.miss = np.ones(self.grid.n)
-        self.pings = np.zeros(self.grid.n, dtype=np.int64)
+        self.miss = np.ones(self.grid.n) if self.measures else None
+        self.pings = np.zeros(self.grid.n, dtype=np.int64) if self.measures else None
         self.vessels: dict[str, VesselState] = {}
         for spec, (start, h) in zip(self.scenario.vessels, default_starts(self.scenario)):
             depth = spec.sonar_depth_m if spec.sonar_depth_m is not None else float(self.table.sonar_depths[0])
@@ -277,9 +276,9 @@ class World:
         reach = self.t_physical if self.sharing == "none" else self.t_virtual
         others, other_ids = [], []
         # in vessel-id order; a speculation alternate's world holds its own vessel alone
-        active = set(self.active) if self.active != [vid] else ()
-        for oid in (self.vessel_ids if active else ()):
-            if oid != vid and oid in active:
+        other_active = set(self.active) - {vid}
+        for oid in (self.vessel_ids if other_active else ()):
+            if oid in other_active:
                 op = self.vessels[oid].position
                 if math.hypot(op[0] - st.position[0], op[1] - st.position[1]) <= reach:
                     others.append(op)
