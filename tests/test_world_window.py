@@ -348,3 +348,7 @@ def test_a_world_without_measures_steps_and_senses_as_one_with_them():
         b.pos()
     assert a.positions is b.positions and not a.positions.flags.writeable
     _same(a.positions, a.grid.positions())
+    fresh = World(sc, measures=False)  # a reset of such a world starts no measures either
+    assert fresh.miss is None and fresh.pings is None
+    fresh.step({"v0": Move((300.0, 200.0), 10.0)})
+    _same(fresh.p_global, src.p_global)
