@@ -194,7 +194,13 @@ def run_alternate(job: SpecJob, scenario, table, own: bool = False) -> SpecResul
     if exp.kind == "param":
         org.num_objects = int(exp.value)
     elif exp.kind == "rule":
-        org.core.learn(_mo_from_state(exp.rule), world.iteration)
+        # the experiment is held for the whole alternate (and, adopted, in the ORG's
+        # memory): unprotected, LEARN's replacement of the least relevant cluster took a
+        # fresh rule out of a full row within a few of the alternate's constraint
+        # LEARNs, so the score was not the experiment's (docs/notes-search.md section 28)
+        mo = _mo_from_state(exp.rule)
+        mo.protected = True
+        org.core.learn(mo, world.iteration)
     elif exp.kind == "modify":
         row = org.core.rows["rt"]
         if int(exp.value) in row.ids:

@@ -79,7 +79,9 @@ def _rule_wins_runner(org, w, kinds=None):
         for j in jobs:
             if j.experiment.kind == "rule":
                 alt = copy.deepcopy(org)
-                alt.core.learn(_mo_from_state(j.experiment.rule), w.iteration)
+                mo = _mo_from_state(j.experiment.rule)
+                mo.protected = True  # as run_alternate holds it
+                alt.core.learn(mo, w.iteration)
                 out.append(SpecResult(20.0, alt.knowledge(), j.experiment))
             else:
                 out.append(SpecResult(10.0, copy.deepcopy(org.knowledge()), j.experiment))
@@ -303,6 +305,7 @@ def _by_hand(sc, table, snap, state, vid, steps, sharing, num_objects=None, rule
     if num_objects is not None:
         o2.num_objects = num_objects
     if rule is not None:
+        rule.protected = True  # the experiment is held for the whole alternate
         o2.core.learn(rule, snap.iteration)
     own = w2.p_view[vid] if sharing == "none" else w2.p_global
     p0 = own.copy()
@@ -337,6 +340,7 @@ def test_a_param_and_a_rule_alternate_are_the_org_with_its_experiment(setup):
     held = [it for it in rt["items"] if np.allclose(it["condition"]["values"], new.condition.values)
             and it["effect"] is not None and np.allclose(it["effect"]["values"], new.effect.values)]
     assert len(held) == 1 and held[0]["last_iter"] == snap.iteration and held[0]["origin"] == "speculation"
+    assert held[0]["protected"]
     assert org.num_objects != int(param.value)  # and the ORG that asked is as it was
 
 
@@ -479,3 +483,34 @@ def test_a_modify_experiment_targets_a_rule_for_stimuli_and_keeps_its_record(set
                 assert np.all((v >= org.space.lo[c]) & (v <= org.space.hi[c])), p
             targets.add(j)
     assert targets
+
+
+def test_a_rule_experiment_is_held_through_a_full_row_for_the_whole_alternate():
+    """The reactive row full (instincts, separation rules, constraints): every constraint
+    that merges nowhere replaces the least relevant unprotected cluster (Appendix A's
+    R_j), and a fresh rule with no merges is that cluster. The alternate must still
+    score the experiment for all N steps, and hand it over if it wins."""
+    from org_agent.memory import _mo_from_state
+
+    sc = load_scenario("paper-fig15")
+    w = World(sc)
+    org = make_org(sc, w, "v0")
+    for _ in range(70):  # the row fills at iteration 70 (12 of 12)
+        d = org.decide(w.sense("v0"))
+        org.observe(w.step({"v0": d.move})["v0"])
+    rt = org.core.rows["rt"]
+    assert len(rt) == rt.capacity
+    rule = [e for e in make_experiments(org, w.iteration) if e.kind == "rule"][0]
+    steps = sc.speculation_steps
+    res = run_alternate(SpecJob(org.to_state(), w.snapshot(), rule, steps, "v0", "map"), sc, w.table)
+    end = res.knowledge["core"]["rows"]["rt"]
+    # clusters were replaced on the way: ids at the end that the row did not hold, and
+    # that are not the experiment's own
+    new = _mo_from_state(rule.rule)
+    held = [j for j, it in enumerate(end["items"]) if np.allclose(it["condition"]["values"], new.condition.values)
+            and it["effect"] is not None and np.allclose(it["effect"]["values"], new.effect.values)]
+    replaced = [cid for j, cid in enumerate(end["ids"]) if cid not in rt.ids and j not in held]
+    assert replaced, "no replacement in the alternate: the row was not under pressure"
+    assert len(held) == 1
+    it = end["items"][held[0]]
+    assert it["origin"] == "speculation" and it["protected"] and it["last_iter"] == w.iteration
