@@ -225,7 +225,9 @@ def attention_focus(indicator: np.ndarray, n: int, finite: bool = False) -> np.n
     ``indicator`` holds no NaN, so the n-th largest value can be found without first
     gathering the positive ones (the same choice)."""
     ind = np.asarray(indicator)
-    if finite and 0 < n < ind.size:
+    if n <= 0:  # no attention (NUM_OBJECTS is at least 1 in the ORG; a caller may ask)
+        return np.zeros(0, dtype=np.intp)
+    if finite and n < ind.size:
         kth = np.partition(ind, ind.size - n)[ind.size - n]  # the n-th largest of all
         if kth > 0:  # then it is the n-th largest positive one too
             cand = np.flatnonzero(ind >= kth)

@@ -327,21 +327,63 @@ def test_decision_after_learning_equals_fresh_org():
         assert d.winner_strengths.tobytes() == e.winner_strengths.tobytes()
 
 
-def test_sensed_batch_is_stimulus_batch():
+@pytest.mark.parametrize("returns", ["none", "some", "all"])
+def test_sensed_batch_is_stimulus_batch(returns):
+    """The same values, active sets, rows (with their type) and groups as stimulus_batch,
+    with no stimulus, some or every one a registered return (one group, two, one), with
+    and without the area (EDGE)."""
     rng = np.random.default_rng(2)
     space = _space()
-    stim = _stimuli(space, rng, 300, rxss=True)
-    for scale in (1.0, 1 / 0.7):
-        a, b = SensedBatch(stim, scale), stimulus_batch(stim, scale)
-        assert np.array_equal(a.values, b.values) and np.array_equal(a.active, b.active)
-        assert np.array_equal(a.take(np.arange(PropertySpace.n_cols)), b.values)
-        for i in (0, 17, 299, int(np.flatnonzero(stim.rxss)[0])):
-            ra, rb = a.row(i), b.row(i)
-            assert ra.values.tobytes() == rb.values.tobytes() and np.array_equal(ra.active, rb.active)
-        groups_a = [(None if r is None else list(r), list(act)) for r, act in a.groups()]
-        groups_b = [(None if r is None else list(r), list(act)) for r, act in b.groups()]
-        assert groups_a == groups_b
+    stim = _stimuli(space, rng, 300, rxss=returns == "some")
+    if returns == "all":
+        stim.rxss = np.ones(300, dtype=bool)
+    for area in (None, (0.0, 0.0, 16000.0, 12000.0)):
+        for scale in (1.0, 1 / 0.7):
+            a, b = SensedBatch(stim, scale, area), stimulus_batch(stim, scale, area)
+            assert np.array_equal(a.values, b.values) and np.array_equal(a.active, b.active)
+            assert a.active.dtype == bool
+            assert np.array_equal(a.take(np.arange(PropertySpace.n_cols)), b.values)
+            for i in (0, 17, 299) + tuple(int(j) for j in np.flatnonzero(stim.rxss)[:1]):
+                ra, rb = a.row(i), b.row(i)
+                assert ra.values.tobytes() == rb.values.tobytes() and np.array_equal(ra.active, rb.active)
+                assert ra.type == rb.type == a.type
+            groups_a = [(None if r is None else list(r), list(act)) for r, act in a.groups()]
+            groups_b = [(None if r is None else list(r), list(act)) for r, act in b.groups()]
+            assert groups_a == groups_b and len(groups_a) == (2 if returns == "some" else 1)
+            assert all(act.dtype == bool for _, act in a.groups())
+            rx = bool(stim.rxss[0])
+            assert groups_a[0][1][P.RXSS] == rx and groups_a[0][1][P.EDGE] == (area is not None)
     assert set(STIMULUS_PROPS) <= set(np.flatnonzero(a.active[0]))
+
+
+def test_sensed_bounds_ignore_nan_and_a_row_subset_is_its_own():
+    """bounds(cols[, rows]): the per-column minima and maxima of take(cols, rows), NaN
+    ignored; the bounds of a subset of rows are not those of the whole (nor cached as
+    them), and the whole's after a subset's are the whole's."""
+    rng = np.random.default_rng(5)
+    space = _space()
+    stim = _stimuli(space, rng, 50)
+    stim.se[[3, 9]] = [np.nan, 45.0]
+    stim.dist[0] = np.nan
+    a = SensedBatch(stim, 1.0)
+    cols = np.array([PropertySpace.cols(P.SIR).start, PropertySpace.cols(P.DIST).start])
+    rows = np.arange(10, 30)
+    lo, hi = a.bounds(cols, rows)
+    assert lo.tolist() == [stim.se[rows].min(), stim.dist[rows].min()]
+    assert hi.tolist() == [stim.se[rows].max(), stim.dist[rows].max()]
+    for _ in range(2):  # computed, then from the cache
+        lo, hi = a.bounds(cols)
+        assert lo.tolist() == [np.nanmin(stim.se), np.nanmin(stim.dist)]
+        assert hi.tolist() == [45.0, np.nanmax(stim.dist)]
+    lo, hi = a.bounds(cols, rows)  # a subset after the whole: the subset's again
+    assert lo.tolist() == [stim.se[rows].min(), stim.dist[rows].min()]
+    _, mlo, mhi = a.matrix(cols)  # the matrix's bounds: the same, per column
+    assert mlo.tolist() == [np.nanmin(stim.se), np.nanmin(stim.dist)]
+    assert mhi.tolist() == [45.0, np.nanmax(stim.dist)]
+    clean = SensedBatch(_stimuli(space, np.random.default_rng(6), 50), 1.0)  # no NaN: the first reduction
+    U, mlo, mhi = clean.matrix(cols)
+    assert mlo.tolist() == U.min(axis=0).tolist() and mhi.tolist() == U.max(axis=0).tolist()
+    assert mlo[0] != mlo[1] and mhi[0] != mhi[1]
 
 
 @pytest.mark.parametrize("case", ["in_range", "out_of_range", "nan"])

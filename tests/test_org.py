@@ -71,6 +71,17 @@ def test_attention_focus_top_n_deterministic():
     ind = np.array([0.1, 0.9, 0.5, 0.9, 0.0, 0.3])
     assert list(attention_focus(ind, 3)) == [1, 3, 2]
     assert list(attention_focus(ind, 10)) == [1, 3, 2, 5, 0]  # never a stimulus with m = 0
+    for finite in (False, True):  # the decision's path (no NaN) chooses the same
+        assert list(attention_focus(ind, 3, finite=finite)) == [1, 3, 2]
+        assert list(attention_focus(ind, 0, finite=finite)) == []  # no attention: no winner
+        assert list(attention_focus(ind, 6, finite=finite)) == [1, 3, 2, 5, 0]  # as many as stimuli
+        assert list(attention_focus(ind, 5, finite=finite)) == [1, 3, 2, 5, 0]  # the five positive ones
+        assert list(attention_focus(ind, 1, finite=finite)) == [1]  # the best alone (ties: lower index)
+        assert attention_focus(ind, 0, finite=finite).dtype.kind == "i"  # indices, even when none
+    # NaN (an indicator the caller did not clean) never wins, and the default path knows it
+    nan = np.array([np.nan, 0.9, 0.5, np.nan, 0.3, 0.8])
+    assert list(attention_focus(nan, 3)) == [1, 5, 2]
+    assert list(attention_focus(nan, 5)) == [1, 5, 2, 4]
 
 
 def test_constraint_learning_and_self_reflection(space):

@@ -35,6 +35,9 @@ def test_peer_batch_holds_vessels_and_images_within_t_virtual():
     assert b.type == EXTERNAL | REACTIVE | VESSEL
     assert sorted(b.values[:, org.space.cols(P.DIST)][:, 0].tolist()) == [2000.0, 6000.0, 8000.0]
     assert set(b.active[0].nonzero()[0]) == {P.POS, P.DIST}
+    # within T_virtual includes T_virtual itself (16 km east of the vessel), not a metre more
+    at = peer_batch(org.space, (0.0, 0.0), [[16000.0, 0.0, 0.0], [0.0, 16001.0, 0.0]], images=False)
+    assert at.values[:, org.space.cols(P.DIST)][:, 0].tolist() == [16000.0]
 
 
 def test_vessel_rules_parse_and_print_with_their_type():
