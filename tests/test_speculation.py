@@ -537,3 +537,6 @@ def test_at_most_half_the_row_is_held_for_adopted_experiments(setup):
     prot = {cid: mo.protected for cid, mo in zip(rt.ids, rt.items) if cid in adopted}
     assert sc.org.max_rt_clusters // 2 == 5
     assert [prot.get(cid) for cid in adopted] == [False, True, True, True, True, True]
+    # the designer's instincts and separation rules are not experiments: never released
+    inst = [mo.protected for mo in rt.items if mo.origin == "instinct"]
+    assert len(inst) == 3 and all(inst)  # the scenario file's instinct 3 and the two separation rules
