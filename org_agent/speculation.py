@@ -144,18 +144,6 @@ def make_experiments(org, iteration: int, tries: int = 8) -> list[Experiment]:
     return out
 
 
-def _release_old_experiments(org) -> None:
-    """An adopted rule experiment stays protected in the reactive row (run_alternate held
-    it), but at most half the row's own clusters (``max_rt_clusters`` // 2) are held so:
-    beyond that the oldest are released to LEARN's replacement, so that constraint
-    rules keep room however many experiments a long run adopts."""
-    row = org.core.rows["rt"]
-    held = [mo for mo in row.items if mo.origin == "speculation" and mo.protected]
-    cap = max(1, org.scenario.org.max_rt_clusters // 2)
-    for mo in sorted(held, key=lambda m: m.last_iter)[:max(0, len(held) - cap)]:
-        mo.protected = False
-
-
 def _modified_rule(org, rng: np.random.Generator, tries: int) -> Experiment | None:
     """"Slightly modifying existing knowledge" (section VII.D): one condition value of a
     rule for external stimuli moved by up to a quarter of its property's range; kept only
@@ -206,10 +194,10 @@ def run_alternate(job: SpecJob, scenario, table, own: bool = False) -> SpecResul
     if exp.kind == "param":
         org.num_objects = int(exp.value)
     elif exp.kind == "rule":
-        # the experiment is held for the whole alternate (and, adopted, in the ORG's
-        # memory): unprotected, LEARN's replacement of the least relevant cluster took a
-        # fresh rule out of a full row within a few of the alternate's constraint
-        # LEARNs, so the score was not the experiment's (docs/notes-search.md section 28)
+        # the experiment is held for the whole alternate: unprotected, LEARN's
+        # replacement of the least relevant cluster took a fresh rule out of a full row
+        # within a few of the alternate's constraint LEARNs, so the score was not the
+        # experiment's (docs/notes-search.md section 28; speculate() releases it)
         mo = _mo_from_state(exp.rule)
         mo.protected = True
         org.core.learn(mo, world.iteration)
@@ -275,7 +263,12 @@ def speculate(org, snapshot, sharing: str, runner: Runner) -> dict:
                                              "t_e": round(row.t_e, 6)})
         org.alternates_adopted += 1
         entry["adopted"] = best
-        _release_old_experiments(org)
+        # held for the alternate only: adopted, the rule is learned knowledge like any
+        # other, which LEARN's replacement may take out of a full row. Held for good,
+        # the runs lost 2.6 % over 51 cases (docs/notes-search.md section 28)
+        for mo in org.core.rows["rt"].items:
+            if mo.origin == "speculation" and mo.protected:
+                mo.protected = False
         if win.experiment.kind == "param":
             org.num_objects = int(win.experiment.value)
             cond = PropertyObject(PARAM_TYPE).set(P.NUM_OBJECTS, win.experiment.value)

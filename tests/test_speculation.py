@@ -516,27 +516,16 @@ def test_a_rule_experiment_is_held_through_a_full_row_for_the_whole_alternate():
     assert it["origin"] == "speculation" and it["protected"] and it["last_iter"] == w.iteration
 
 
-def test_at_most_half_the_row_is_held_for_adopted_experiments(setup):
-    """Six rule experiments adopted one after another: the reactive row holds the five
-    newest protected (max_rt_clusters 10 // 2) and releases the first to LEARN's
-    replacement; every one of them is still in memory when adopted."""
+def test_an_adopted_rule_experiment_is_released_to_learn_like_any_rule(setup):
+    """Held for its alternate, the rule arrives protected with the winner's knowledge;
+    adopted, it is learned knowledge like any other (unprotected: LEARN's replacement may
+    take it), and the designer's rules stay protected."""
     sc, w, org = setup
-    adopted = []
-    for _ in range(6):
-        for _ in range(2):
-            d = org.decide(w.sense("v0"))
-            org.observe(w.step({"v0": d.move})["v0"])
-        entry = speculate(org, w.snapshot(), "map", _rule_wins_runner(org, w))
-        k = entry["adopted"]
-        assert k is not None and entry["experiments"][k - 1]["kind"] == "rule"
-        rt = org.core.rows["rt"]
-        mine = [cid for cid, mo in zip(rt.ids, rt.items) if mo.origin == "speculation" and cid not in adopted]
-        assert len(mine) == 1  # the one just adopted
-        adopted.append(mine[0])
+    entry = speculate(org, w.snapshot(), "map", _rule_wins_runner(org, w))
+    k = entry["adopted"]
+    assert k is not None and entry["experiments"][k - 1]["kind"] == "rule"
     rt = org.core.rows["rt"]
-    prot = {cid: mo.protected for cid, mo in zip(rt.ids, rt.items) if cid in adopted}
-    assert sc.org.max_rt_clusters // 2 == 5
-    assert [prot.get(cid) for cid in adopted] == [False, True, True, True, True, True]
-    # the designer's instincts and separation rules are not experiments: never released
+    mine = [mo for mo in rt.items if mo.origin == "speculation"]
+    assert len(mine) == 1 and not mine[0].protected
     inst = [mo.protected for mo in rt.items if mo.origin == "instinct"]
     assert len(inst) == 3 and all(inst)  # the scenario file's instinct 3 and the two separation rules
