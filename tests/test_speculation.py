@@ -526,6 +526,6 @@ def test_an_adopted_rule_experiment_is_released_to_learn_like_any_rule(setup):
     assert k is not None and entry["experiments"][k - 1]["kind"] == "rule"
     rt = org.core.rows["rt"]
     mine = [mo for mo in rt.items if mo.origin == "speculation"]
-    assert len(mine) == 1 and not mine[0].protected
+    assert len(mine) == 1 and mine[0].protected is False
     inst = [mo.protected for mo in rt.items if mo.origin == "instinct"]
     assert len(inst) == 3 and all(inst)  # the scenario file's instinct 3 and the two separation rules
