@@ -125,11 +125,13 @@ def test_a_waypoint_far_beyond_the_reach_still_attracts():
     assert v[0] == pytest.approx(0.0, abs=1e-6) and v[1] > 0
 
 
-def test_a_remembered_goal_is_refreshed_from_the_vessel_and_the_map():
+@pytest.mark.parametrize("cell", [7, 0])
+def test_a_remembered_goal_is_refreshed_from_the_vessel_and_the_map(cell):
     """Each iteration a goal's DIST is its distance from the vessel (x and y apart here,
-    so swapping them shows) and its PROB the internal map's value at its cell; by hand:
-    goal at (10, 8) km from the vessel at (3, 8) km: d = 7 km, m_dist = exp(-20 (1/10)^2);
-    the map says P_ND 0.6 at its cell: m_prob = exp(-5 (0.6 - 1)^2)."""
+    so swapping them shows) and its PROB the internal map's value at its cell (the first
+    cell of the grid too); by hand: goal at (10, 8) km from the vessel at (3, 8) km:
+    d = 7 km, m_dist = exp(-20 (1/10)^2); the map says P_ND 0.6 at its cell:
+    m_prob = exp(-5 (0.6 - 1)^2)."""
     from org_agent.longterm import longterm_reaction, static_goal
 
     sc = _scenario()
@@ -138,10 +140,11 @@ def test_a_remembered_goal_is_refreshed_from_the_vessel_and_the_map():
     core = Core(space, 10, 5)
     core.learn(parse_rule(LONGTERM_RULE, space, EXTERNAL | LONGTERM, origin="rule"), 0)
     g = static_goal((10000.0, 8000.0, -30.0))
-    g.origin, g.cell = "goal", 7
+    g.origin, g.cell = "goal", cell
+    g.condition.set(P.PROB, 0.9)  # as learned; the map's 0.6 must replace it
     core.learn(g, 0)
     internal_map = np.full(16, np.nan)
-    internal_map[7] = 0.6
+    internal_map[cell] = 0.6
     v, n, trace = longterm_reaction(core, space, (3000.0, 8000.0), internal_map, 0.1)
     goal = core.rows["lt"].items[[mo.effect is None for mo in core.rows["lt"].items].index(True)]
     assert goal.condition.get(P.DIST) == pytest.approx(7000.0)
@@ -150,7 +153,7 @@ def test_a_remembered_goal_is_refreshed_from_the_vessel_and_the_map():
     assert n == 1 and [x for _, x in trace] == pytest.approx([m])
     assert v[0] > 0 and v[1] == pytest.approx(0.0, abs=1e-9)  # east, toward it
     # an unknown cell (NaN in the map) keeps the PROB the goal was learned with
-    internal_map[7] = np.nan
+    internal_map[cell] = np.nan
     longterm_reaction(core, space, (3000.0, 8000.0), internal_map, 0.1)
     assert goal.condition.get(P.PROB) == pytest.approx(0.6)
 
@@ -228,3 +231,52 @@ def test_edge_instinct_membership_by_hand_and_its_pull_to_the_edge():
     w2 = World(alone)
     d2 = make_org(alone, w2, "v0").decide(w2.sense("v0"))
     assert d2.intended[0] > 0
+
+
+def test_without_goals_or_attracting_goals_there_is_no_longterm_reaction_and_idle_rules_replace_the_row_s():
+    """No remembered goal: no velocity, 0 goals. A goal at T_virtual (16 km: the
+    designer's rule gives exp(-20) there, under 0.1): still none, 0 goals, an empty trace.
+    The same goal reacting to other rules (``rules``, the idle ORG's: the seed's
+    distance-free rule, m = exp(-5 (0.9 - 1)^2) = 0.951) attracts: 1 goal, east."""
+    from org_agent.longterm import longterm_reaction, static_goal
+
+    sc = _scenario()
+    w = World(sc)
+    space = space_for(sc, w.table)
+    core = Core(space, 10, 5)
+    core.learn(parse_rule(LONGTERM_RULE, space, EXTERNAL | LONGTERM, origin="rule"), 0)
+    assert longterm_reaction(core, space, (0.0, 8000.0), np.zeros(0), 0.1) == (None, 0, [])
+    g = static_goal((16000.0, 8000.0, 0.0), prob=0.9)
+    g.origin = "goal"
+    core.learn(g, 0)
+    v, n, trace = longterm_reaction(core, space, (0.0, 8000.0), np.zeros(0), 0.1)
+    assert v is None and n == 0 and trace == []
+    idle = Core(space, 1, 1)
+    idle.learn(parse_rule(SEED_LONGTERM_RULE, space, EXTERNAL | LONGTERM, origin="rule"), 0)
+    v, n, trace = longterm_reaction(core, space, (0.0, 8000.0), np.zeros(0), 0.1, idle)
+    assert n == 1 and [m for _, m in trace] == pytest.approx([math.exp(-5.0 * 0.1 ** 2)])
+    assert v[0] > 0 and v[1] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_waypoints_are_reached_within_the_radius_inclusive_in_order_several_at_once():
+    """reach_waypoints marks the current waypoint reached (PROB 0) while the vessel is
+    within the radius of it (1 km exactly counts), then the next, in the same call when
+    it is within reach too; it returns the ids reached, and nothing when none is."""
+    from org_agent.longterm import current_waypoint, reach_waypoints, static_goal
+
+    sc = _scenario()
+    space = space_for(sc, World(sc).table)
+    core = Core(space, 10, 5)
+    for xyz in ((1000.0, 0.0, 0.0), (1500.0, 500.0, 0.0), (9000.0, 9000.0, 0.0)):
+        core.learn(static_goal(xyz), 0)
+    row = core.rows["lt"]
+    ids = list(row.ids)
+    assert reach_waypoints(core, (0.0, 0.0 - 1.0), 1000.0) == []  # 1000.0005 m: not yet
+    assert current_waypoint(core) == 0
+    assert reach_waypoints(core, (0.0, 0.0), 1000.0) == [ids[0]]  # exactly 1 km
+    assert current_waypoint(core) == 1 and row.items[0].condition.get(P.PROB) == 0.0
+    # the second from (1000, 0) is 707 m off, the third 12 km: the second alone
+    assert reach_waypoints(core, (800.0, 0.0), 1000.0) == [ids[1]]
+    core.learn(static_goal((9500.0, 9000.0, 0.0)), 0)  # a fourth, 500 m past the third
+    assert reach_waypoints(core, (9200.0, 9000.0), 1000.0) == [ids[2], row.ids[3]]  # both at once
+    assert current_waypoint(core) is None
