@@ -183,18 +183,31 @@ def test_fleet_pings_of_one_cell_and_of_none():
 
 
 def test_pd_table_built_once_equals_a_fresh_one():
+    """The table of each (mean, sigma, cap) is built on first use, by hand: SE every
+    0.01 dB over +-(10 sigma + |mean|), Pd = min(cap, Phi((SE + mean) / sigma)); later
+    models share it. The cache is emptied for the keys first, so the table is built
+    here (other tests of this process may have built it already)."""
     import math
 
+    from world import detection
     from world.detection import PdModel
 
+    for key in ((0.0, 6.0, 0.99), (1.0, 5.0, 0.9)):
+        detection._TABLES.pop(key, None)
     a, b = PdModel(0.0, 6.0, 0.99), PdModel(0.0, 6.0, 0.99)
-    assert a._pd is b._pd and not a._pd.flags.writeable
+    assert a._pd is b._pd and not a._pd.flags.writeable and not a._se.flags.writeable
     lim = 60.0
     se = np.arange(-lim, lim + 0.01, 0.01)
     pd = np.minimum(0.99, 0.5 * (1.0 + np.array([math.erf(v) for v in se / (6.0 * math.sqrt(2.0))])))
     assert a._se.tobytes() == se.tobytes() and a._pd.tobytes() == pd.tobytes()
     c = PdModel(1.0, 5.0, 0.9)
     assert c._pd is not a._pd and c.cap == 0.9 and c._pd.max() == 0.9
+    se = np.arange(-51.0, 51.0 + 0.01, 0.01)  # 10 sigma + |mean| either side
+    pd = np.minimum(0.9, 0.5 * (1.0 + np.array([math.erf(v) for v in (se + 1.0) / (5.0 * math.sqrt(2.0))])))
+    assert c._se.tobytes() == se.tobytes() and c._pd.tobytes() == pd.tobytes()
+    # by hand: Pd(-1) = Phi(0) = 0.5, Pd(4) = Phi(1) = 0.841345 (under the cap); far out, the cap and 0
+    assert c(-1.0) == pytest.approx(0.5, abs=1e-12) and c(4.0) == pytest.approx(0.841345, abs=1e-6)
+    assert c(100.0) == 0.9 and c(-100.0) == pytest.approx(0.0, abs=1e-20)
 
 
 def test_a_world_built_without_reset_then_restored_is_the_reset_one_restored():
