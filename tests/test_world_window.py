@@ -346,6 +346,8 @@ def test_a_world_without_measures_steps_and_senses_as_one_with_them():
     _same(b.sensed, sensed0)
     with pytest.raises(ValueError, match="no measures"):
         b.pos()
+    with pytest.raises(ValueError, match="no measures"):  # its marks are the snapshot's, never updated
+        b.mean_p_sensed()
     assert a.positions is b.positions and not a.positions.flags.writeable
     _same(a.positions, a.grid.positions())
     fresh = World(sc, measures=False)  # a reset of such a world starts no measures either

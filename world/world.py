@@ -423,7 +423,11 @@ class World:
 
     def mean_p_sensed(self) -> float:
         """Mean P_ND over the cells that have come within T_virtual of a vessel: the
-        quantity the seed's Fig. 9 plots (Orgsim.m averages over initialised elements)."""
+        quantity the seed's Fig. 9 plots (Orgsim.m averages over initialised elements).
+        A world without measures keeps its sensed marks as reset or restored (all False,
+        or a snapshot's), never updated: it has no such mean, a clear error as for POS."""
+        if not self.measures:
+            raise ValueError("this world keeps no measures (measures=False): it has no mean P_ND over sensed cells")
         return float(self.p_global[self.sensed].mean()) if self.sensed.any() else float(self.p_global.mean())
 
     def pos(self) -> float:
