@@ -723,3 +723,122 @@ def test_a_rule_merged_on_its_properties_patches_react_s_plans(triangular):
         assert "m" in built and "r" in built
     finally:
         fuzzy.MembershipPlan.__init__, fuzzy.ReactionPlan.__init__ = orig_m, orig_r
+
+
+# -- the plans' pieces by hand (surviving mutants of org_agent/fuzzy.py, stop 29) ---------
+
+def test_blocks_and_their_longest_by_hand():
+    """blocks(): multiples of B, a last block shorter than 16 rows joins the one before it
+    (one of exactly 16 stays); block_rows(): the longest of them, 0 for no input."""
+    B = 256
+    assert fuzzy.blocks(5 * B + 3, B) == [(0, 256), (256, 512), (512, 768), (768, 1024), (1024, 1283)]
+    assert fuzzy.blocks(2 * B + 15, B) == [(0, 256), (256, 527)]
+    assert fuzzy.blocks(2 * B + 16, B) == [(0, 256), (256, 512), (512, 528)]
+    assert fuzzy.blocks(0, B) == []
+    assert fuzzy.block_rows(0, B) == 0
+    assert fuzzy.block_rows(600, B) == 256  # (0, 256), (256, 512), (512, 600)
+    assert fuzzy.block_rows(2 * B + 15, B) == 271
+    assert fuzzy.block_rows(5 * B + 3, B) == 259
+
+
+def test_block_size_halves_to_256_and_keeps_a_product_of_exactly_one_thread():
+    """b n k at most 262,144 stays on one OpenBLAS thread: 2048 x 128 x 1 is exactly that
+    (not halved); 2048 x 129 is over (1024); the halving stops at 256 however large."""
+    assert fuzzy.block_size(128, 1) == 2048
+    assert fuzzy.block_size(129, 1) == 1024
+    assert fuzzy.block_size(1000, 12) == 256
+    assert fuzzy.block_size(64, 8) == 512  # 512 x 64 x 8 = 262,144
+
+
+def test_column_bounds_ignore_nan_column_by_column():
+    U = np.array([[1.0, np.nan, 5.0], [-2.0, 3.0, np.nan], [0.5, 4.0, 7.0]])
+    lo, hi = fuzzy.column_bounds(U)
+    assert lo.tolist() == [-2.0, 3.0, 5.0] and hi.tolist() == [1.0, 4.0, 7.0]
+
+
+def _one_cluster_plan(space, structure=False):
+    """A plan of two clusters: PROB 0.01 / DIST 3700 m, and PROB 0.5 alone (RT)."""
+    a = PropertyObject(RT).set(P.PROB, 0.01).set(P.DIST, 3700.0)
+    b = PropertyObject(RT).set(P.PROB, 0.5)
+    va, aa, ty = np.array([a.values, b.values]), np.array([a.active, b.active]), np.array([RT, RT])
+    st = fuzzy.PlanStructure(space, a.active, RT, aa, ty) if structure else None
+    return fuzzy.MembershipPlan(space, a.active, RT, va, aa, ty, st), a, (va, aa, ty)
+
+
+def test_a_plan_built_alone_is_the_reference_and_clamps_log_m_at_zero():
+    """A plan built without a given structure (it makes its own) gives the reference's
+    bits and the numbers by hand. An input at the first cluster's centre has membership
+    1 exactly: PROB 0.01 and DIST 3700 m are values for which the expanded form
+    (2U)(AV) - (UU)A - c rounds to +2.2e-16 here, for one row and for a block of 70,
+    which exp would make 1.0000000000000002;
+    Eq. 2's m is at most 1, so log m is clamped at 0. To the PROB-only cluster (M = 1,
+    N = 1): exp(-5 (0.49 / 0.5)^2) = exp(-4.802)."""
+    space = _space()
+    plan, a, (va, aa, ty) = _one_cluster_plan(space)
+    built, _, _ = _one_cluster_plan(space, structure=True)
+    U = np.array([a.values, PropertyObject(RT).set(P.PROB, 0.3).set(P.DIST, 8000.0).values])
+    m = plan.membership(U[:, plan.cols])
+    ref = _membership_1t(space, U, a.active, RT, va, aa, ty)
+    assert m.tobytes() == ref.tobytes() == built.membership(U[:, built.cols]).tobytes()
+    assert m[0, 0] == 1.0  # not 1.0000000000000002
+    assert plan.membership(U[:1, plan.cols])[0, 0] == 1.0  # one row alone
+    assert m[0, 1] == pytest.approx(np.exp(-5.0 * (0.49 / 0.5) ** 2), rel=1e-12)
+    # PROB 0.3, DIST 8000 to cluster a: r = (0.99, 12300); exp(-(5 (0.29/0.99)^2 + 20 (4300/12300)^2))
+    assert m[1, 0] == pytest.approx(np.exp(-(5 * (0.29 / 0.99) ** 2 + 20 * (4300 / 12300) ** 2)), rel=1e-12)
+    # the same input in a block of rows (m_block's clamp), more rows than SMALL
+    many = np.repeat(U[:1, plan.cols], fuzzy.SMALL + 5, axis=0)
+    assert (plan.membership(many)[:, 0] == 1.0).all()
+
+
+def test_a_plan_with_nothing_to_match_or_no_input_gives_zeros_of_its_shape():
+    space = _space()
+    plan, a, _ = _one_cluster_plan(space)
+    assert plan.membership(np.zeros((0, len(plan.cols)))).shape == (0, 2)
+    internal = PropertyObject(IRT).set(P.DPOS, [1.0, 2.0, 0.0])  # another type: no cluster can match
+    dead = fuzzy.MembershipPlan(space, internal.active, IRT, np.array([a.values]), np.array([a.active]),
+                                np.array([RT]))
+    assert not dead.live
+    z = dead.membership(np.ones((3, 2)))
+    assert z.shape == (3, 1) and not z.any()
+
+
+def test_a_plan_over_many_rows_with_a_merged_tail_is_the_reference():
+    """More rows than a block, the last few joining the block before it: the workspace
+    holds the longest block, and every row is the reference's."""
+    space = _space()
+    plan, a, (va, aa, ty) = _one_cluster_plan(space)
+    bs = fuzzy.block_size(plan.J, len(plan.cols))
+    rng = np.random.default_rng(3)
+    S = 2 * bs + 5
+    U = np.tile(a.values, (S, 1))
+    U[:, PropertySpace.cols(P.PROB).start] = rng.uniform(0.0, 1.0, S)
+    U[:, PropertySpace.cols(P.DIST).start] = rng.uniform(0.0, 16000.0, S)
+    assert fuzzy.block_rows(S, bs) == bs + 5
+    m = plan.membership(U[:, plan.cols])
+    assert m.tobytes() == _membership_1t(space, U, a.active, RT, va, aa, ty).tobytes()
+
+
+def test_a_plan_s_structure_tiles_and_index_are_kept_and_read_only():
+    """What a plan shares between calls and versions is read-only: the structure's
+    arrays, the tiles of c and p alive (kept for the block size until another is asked);
+    scratch is new on every call. all_gauss tells the Gaussian-only plan from one with a
+    triangular column. A reaction plan indexes its effect columns by position."""
+    space = _space()
+    plan, _, _ = _one_cluster_plan(space)
+    st = plan.structure
+    assert st.all_gauss is True
+    for arr in (st.cols, st.W, st.lo, st.hi, st.gcols, st.sigma, st.pa):
+        assert not arr.flags.writeable
+    ws1, ws2 = plan.workspace(300, 2), plan.workspace(300, 2)
+    assert ws1["c"] is ws2["c"] and ws1["pa"] is ws2["pa"] and ws1["U"] is not ws2["U"]
+    assert not ws1["c"].flags.writeable and not ws1["pa"].flags.writeable
+    assert ws1["c"].shape == (300, 2) and (ws1["c"] == plan.c).all()
+    assert plan.workspace(128, 2)["c"] is not ws1["c"]
+    tri = _space(triangular=True)
+    t = PropertyObject(RT).set(P.DTHETA, 40.0).set(P.PROB, 0.2)
+    assert fuzzy.PlanStructure(tri, t.active, RT, t.active[None], np.array([RT])).all_gauss is False
+    e = PropertyObject(RT).set(P.DDIST, 0.5).set(P.DPROB, -0.2)
+    rp = fuzzy.ReactionPlan(space, e.values[None], e.active[None])
+    assert rp.index == {int(c): k for k, c in enumerate(rp.cols)}
+    assert sorted(rp.index) == sorted(int(c) for p in (P.DDIST, P.DPROB)
+                                      for c in range(PropertySpace.cols(p).start, PropertySpace.cols(p).stop))
