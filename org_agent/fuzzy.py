@@ -370,6 +370,7 @@ class ReactionPlan:
         self.index = {int(c): k for k, c in enumerate(cols)}
         self.E = np.asarray(e_vals, dtype=float)[:, cols] * ecol[:, cols]
         self.D = ecol[:, cols].astype(float)
+        _freeze(self.cols, self.E, self.D)  # shared by content: read-only, built or patched
 
     def patched(self, k: int, e_row) -> "ReactionPlan":
         """This plan with cluster ``k``'s effect values replaced by ``e_row`` (C,), its

@@ -228,9 +228,7 @@ class Row:
                     if len(self._structures) >= 64:
                         del self._structures[next(iter(self._structures))]
                     self._structures[skey] = st = PlanStructure(space, u_active, u_type, ca, types)
-                pl = MembershipPlan(space, u_active, u_type, cv, ca, types, st)
-                if pl.live:
-                    _frozen(pl.cols, pl.lo, pl.hi, pl.W, pl.A, pl.AV, pl.c, pl.pa)
+                pl = MembershipPlan(space, u_active, u_type, cv, ca, types, st)  # read-only as built
                 pl.space = space  # id(space) stays this space's while the plan is kept
                 return pl
 
@@ -270,8 +268,7 @@ class Row:
             ev, ea = ev[sel], ea[sel]
 
             def build():
-                pl = ReactionPlan(space, ev, ea)
-                _frozen(pl.cols, pl.E, pl.D)
+                pl = ReactionPlan(space, ev, ea)  # read-only as built
                 pl.space = space
                 return pl
 

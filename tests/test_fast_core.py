@@ -842,3 +842,134 @@ def test_a_plan_s_structure_tiles_and_index_are_kept_and_read_only():
     assert rp.index == {int(c): k for k, c in enumerate(rp.cols)}
     assert sorted(rp.index) == sorted(int(c) for p in (P.DDIST, P.DPROB)
                                       for c in range(PropertySpace.cols(p).start, PropertySpace.cols(p).stop))
+
+
+# -- the row's caches (surviving mutants of org_agent/memory.py, stop 29) -----------------
+
+def _cons(dx, dy, protected=False):
+    mo = MemoryObject(PropertyObject(IRT).set(P.DPOS, [dx, dy, 0.0]),
+                      PropertyObject(IRT).set(P.DPOS, [dx * 0.8, dy * 0.8, 0.0]), origin="constraint")
+    mo.protected = protected
+    return mo
+
+
+def test_plans_are_read_only_as_built():
+    """Plans are shared by content between a row's versions: every array of a membership
+    or reaction plan the row built is read-only."""
+    rng = np.random.default_rng(8)
+    space = _space()
+    core = _core(space, rng, n_rules=4)
+    core.react(SensedBatch(_stimuli(space, rng, 300)))
+    core.react(PropertyObject(IRT).set(P.DPOS, [100.0, 50.0, 0.0]).as_batch())
+    plans = [v for k, v in core.rows["rt"]._eplans.items() if isinstance(k, tuple) and k[0] in ("m", "r")]
+    assert len(plans) >= 4
+    for got in plans:
+        pl = got[0] if isinstance(got, tuple) else got
+        arrays = (pl.cols, pl.E, pl.D) if isinstance(pl, fuzzy.ReactionPlan) else \
+            (pl.cols, pl.lo, pl.hi, pl.W, pl.A, pl.AV, pl.c, pl.pa, pl.V) if pl.live else ()
+        for a in arrays:
+            assert not a.flags.writeable
+
+
+def test_the_row_s_content_caches_are_bounded_oldest_first():
+    """Plans and structures kept by content across a row's versions: at most 64 of each,
+    the oldest given up first (70 inputs of different active sets build 70)."""
+    space = _space()
+    core = Core(space, max_rt=4, max_lt=2)
+    core.learn(parse_rule("IF prob IS large_pos THEN ddist IS large_pos", space), 0)
+    row = core.rows["rt"]
+    props = (P.DIST, P.PROB, P.ITER, P.DTHETA, P.SIR, P.POS, P.EDGE)
+    subsets = [[p for b, p in enumerate(props) if k >> b & 1] for k in range(1, 2 ** len(props))]
+    subsets = [s for s in subsets if P.PROB in s][:70]
+    assert len(subsets) == 64  # the subsets with PROB: 2^6
+    subsets += [[P.PROB, P.RXSS], [P.PROB, P.RXSS, P.DIST], [P.PROB, P.RXSS, P.ITER], [P.PROB, P.RXSS, P.DTHETA],
+                [P.PROB, P.RXSS, P.SIR], [P.PROB, P.RXSS, P.POS]]
+    firsts = []
+    for k, s in enumerate(subsets):
+        po = PropertyObject(RT)
+        for p in s:
+            po.set(p, np.full(PropertySpace.cols(p).stop - PropertySpace.cols(p).start, 0.5))
+        core.react(po.as_batch())
+        if k == 0:
+            firsts = (next(iter(row._structures)), next(iter(row._by_content)))
+    assert len(row._structures) == 64 and len(row._by_content) == 64
+    assert firsts[0] not in row._structures and firsts[1] not in row._by_content
+
+
+def test_a_plan_is_found_by_content_after_everything_was_dropped():
+    """row.changed() drops every plan of the row's version (an edit in place, an
+    adoption); REACT then finds the plan of the unchanged clusters by their content, the
+    same object, not another build."""
+    rng = np.random.default_rng(9)
+    space = _space()
+    core = _core(space, rng, n_rules=4)
+    stim = _stimuli(space, rng, 200)
+    core.react(SensedBatch(stim))
+    row = core.rows["rt"]
+    mkey = next(k for k in row._eplans if isinstance(k, tuple) and k[0] == "m" and k[3] == RT)
+    plan, rplan = row._eplans[mkey], row.reaction_plan(space, RT)[0]
+    row.changed()
+    assert not row._eplans
+    core.react(SensedBatch(stim))
+    assert row._eplans[mkey] is plan and row.reaction_plan(space, RT)[0] is rplan
+    assert row.effect_types() is row.effect_types() and row.selection(True, RT) is row.selection(True, RT)
+
+
+def test_a_constraint_replacing_a_constraint_keeps_the_stimuli_plans():
+    """A full row whose only unprotected clusters are constraint rules: a new constraint
+    far from them replaces one of them, and the stimuli's plans (another type) stay."""
+    space = _space()
+    core = Core(space, max_rt=4, max_lt=2)
+    for text in ("IF prob IS large_pos THEN ddist IS large_pos", "IF dist IS 0 THEN ddist IS large_neg"):
+        mo = parse_rule(text, space)
+        mo.protected = True
+        core.learn(mo, 0)
+    core.learn(_cons(300.0, -200.0), 1)
+    core.learn(_cons(-3000.0, 2500.0), 2)
+    row = core.rows["rt"]
+    assert len(row) == row.capacity
+    rng = np.random.default_rng(10)
+    stim = _stimuli(space, rng, 100)
+    core.react(SensedBatch(stim))
+    kept = row.reaction_plan(space, RT)
+    mkeys = {k: v for k, v in row._eplans.items() if isinstance(k, tuple) and k[0] == "m" and k[3] == RT}
+    ev = core.learn(_cons(2500.0, 3000.0), 3)
+    assert ev["event"] == "replaced" and row.items[ev["slot"]].condition.type == IRT
+    assert row.reaction_plan(space, RT) is kept
+    assert all(row._eplans.get(k) is v for k, v in mkeys.items())
+    _same(core.react(SensedBatch(stim)), _reference_react(core, stimulus_batch(stim)))
+
+
+def test_react_takes_the_fused_path_even_for_one_rule_and_one_effect_column():
+    """REACT of stimuli goes through the row's plans (the fused path, whose reaction
+    carries its columns' positions) for one rule with one effect column too, in one go
+    and in blocks; an input type no rule has gives a null reaction with no clusters."""
+    space = _space()
+    core = Core(space, max_rt=3, max_lt=2)
+    core.learn(parse_rule("IF prob IS large_pos THEN ddist IS large_pos", space), 0)
+    rng = np.random.default_rng(11)
+    for S in (3, 500):
+        stim = _stimuli(space, rng, S)
+        r = core.react(SensedBatch(stim))
+        assert r.col_index is not None and len(r.cluster_ids) == 1 and len(r.cols) == 1
+        _same(r, _reference_react(core, stimulus_batch(stim)))
+    r = core.react(PropertyObject(IRT).set(P.DPOS, [100.0, 50.0, 0.0]).as_batch())
+    assert r.cluster_ids == [] and r.strengths.shape == (1, 0) and r.null and r.indicator.tolist() == [0.0]
+
+
+def test_the_listing_variant_reacts_to_rules_and_learns_against_everything():
+    """The listing's variant (its own membership): REACT's indicator is over the rules
+    alone, a remembered stimulus that matches the input better does not count; LEARN
+    compares with every cluster, so the same stimulus learned again merges into its
+    memory."""
+    space = _space()
+    core = Core(space, max_rt=4, max_lt=2, variant="listing")
+    core.learn(parse_rule("IF prob IS large_pos THEN ddist IS large_pos", space), 0)
+    seen = PropertyObject(RT).set(P.PROB, 0.3).set(P.DIST, 2000.0)
+    assert core.learn(MemoryObject(seen.copy(), None), 1)["event"] == "created"
+    r = core.react(seen.as_batch())
+    rule = core.rows["rt"].items[0].condition
+    by_rule = membership(space, seen.values[None], seen.active, RT, rule.values[None], rule.active[None],
+                         np.array([RT]), "listing")
+    assert r.indicator[0] == by_rule[0, 0] < 1.0 and r.cluster_ids == [core.rows["rt"].ids[0]]
+    assert core.learn(MemoryObject(seen.copy(), None), 2)["event"] == "merged"
