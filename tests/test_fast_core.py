@@ -913,6 +913,7 @@ def test_a_plan_is_found_by_content_after_everything_was_dropped():
     core.react(SensedBatch(stim))
     assert row._eplans[mkey] is plan and row.reaction_plan(space, RT)[0] is rplan
     assert row.effect_types() is row.effect_types() and row.selection(True, RT) is row.selection(True, RT)
+    assert not row.selection(True, RT).flags.writeable and not row.selection(False).flags.writeable
 
 
 def test_a_constraint_replacing_a_constraint_keeps_the_stimuli_plans():
@@ -955,6 +956,9 @@ def test_react_takes_the_fused_path_even_for_one_rule_and_one_effect_column():
         _same(r, _reference_react(core, stimulus_batch(stim)))
     r = core.react(PropertyObject(IRT).set(P.DPOS, [100.0, 50.0, 0.0]).as_batch())
     assert r.cluster_ids == [] and r.strengths.shape == (1, 0) and r.null and r.indicator.tolist() == [0.0]
+    # stimuli sharing no property with the rule: its plan is not live, m 0, a null reaction
+    r = core.react(PropertyObject(RT).set(P.EDGE, 500.0).as_batch())
+    assert r.col_index is not None and r.null and r.strengths.tolist() == [[0.0]]
 
 
 def test_the_listing_variant_reacts_to_rules_and_learns_against_everything():
