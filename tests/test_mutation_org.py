@@ -13,7 +13,10 @@ from org_agent.decision import constraint_rule, internal_longterm, self_reflect
 from org_agent.memory import Core
 from org_agent.properties import (EXTERNAL, GAUSSIAN, INTERNAL, LONGTERM, REACTIVE, VESSEL, P, PropertySpace,
                                   is_derivative, prop_by_name, type_name)
+from org_agent import rules
+from org_agent.action import mean
 from org_agent.rules import RuleError, check_rules, parse_rule, rule_text
+from org_agent.symbols import active_groups
 from org_agent.symbols import MemoryObject, PropertyObject, StimulusBatch
 from schemas.scenario import Scenario
 
@@ -28,6 +31,16 @@ def _scenario(**org):
 @pytest.fixture
 def space():
     return PropertySpace.from_scenario(_scenario(), -40.0, 40.0)
+
+
+@pytest.fixture(autouse=True)
+def _fresh_rule_texts():
+    """Rule texts are kept by content for the process (rules._TEXTS): a text printed
+    before (by another test, or by mutmut's first run in the process it forks) would be
+    found there and the printing under test never run. Each test here starts empty."""
+    rules._TEXTS.clear()
+    yield
+    rules._TEXTS.clear()
 
 
 # -- the property space --------------------------------------------------------------------
@@ -335,3 +348,53 @@ def test_constraint_rule_tolerance_and_origin():
     assert mo.effect.get(P.DPOS).tolist() == [400.0, -399.5, 0.0]
     assert constraint_rule([160.0, 240.0], v_prev, [160.0, 240.0]) is None
     assert constraint_rule([400.0, 0.0], v_prev, [400.0, 0.5], tol=0.5) is None
+
+
+def test_rule_texts_are_kept_by_content_and_the_store_starts_over_when_full(monkeypatch, space):
+    """The same content prints once (the same string object again); a full store is
+    emptied and refilled, and every text stays right."""
+    monkeypatch.setattr(rules, "_TEXTS_MAX", 3)
+    texts = {f"IF prob IS 0.{k} THEN ddist IS -1": f"external reactive: IF prob IS 0.{k} THEN ddist IS -1"
+             for k in range(1, 6)}
+    mos = {t: parse_rule(t, space) for t in texts}
+    first = rule_text(mos["IF prob IS 0.1 THEN ddist IS -1"])
+    assert rule_text(mos["IF prob IS 0.1 THEN ddist IS -1"]) is first and len(rules._TEXTS) == 1
+    sizes = []
+    for t, printed in texts.items():
+        assert rule_text(mos[t]) == printed
+        sizes.append(len(rules._TEXTS))
+    assert sizes == [1, 2, 3, 1, 2]  # the fourth new text found the store full: emptied, then kept
+
+
+def test_a_range_multiple_and_a_colon_in_a_value_are_read_as_written(space):
+    """'0*t_physical' is a factor >= 0 (zero allowed); with two stars the factor is all
+    before the last one ('2*3' is not a number); a colon inside the rule's values is not
+    a type prefix: the value is what is wrong, and the error says so."""
+    mo = parse_rule("IF dist IS 0*t_physical THEN ddist IS -1", space)
+    assert mo.condition.get(P.DIST) == 0.0
+    with pytest.raises(RuleError, match=re.escape("the factor '2*3' is not a number")):
+        parse_rule("IF dist IS 2*3*t_physical THEN ddist IS -1", space)
+    with pytest.raises(RuleError, match=re.escape("'0:5' is not a set")):
+        parse_rule("IF prob IS 0:5 THEN ddist IS -1", space)
+    with pytest.raises(RuleError, match=re.escape("'0:5' is not a set")):
+        parse_rule("lt: IF prob IS 0:5 THEN ddist IS -1", space)
+
+
+def test_active_groups_of_two_rows_none_and_one():
+    """Rows grouped by active set, in the order of the set's bit key: two rows with
+    different sets are two groups; no rows is one empty group of the width's mask."""
+    a = np.array([[True, False, True], [False, True, False]])
+    g = active_groups(a)
+    assert [r.tolist() for r, _ in g] == [[1], [0]]  # keys 2 (row 1) and 5 (row 0)
+    assert [m.tolist() for _, m in g] == [[False, True, False], [True, False, True]]
+    (rows, m), = active_groups(np.zeros((0, 3), dtype=bool))
+    assert rows is None and m.dtype == bool and m.tolist() == [False, False, False]
+    (rows, m), = active_groups(np.array([[True, False, True]] * 2))
+    assert rows is None and m.tolist() == [True, False, True]
+
+
+def test_mean_of_integers_along_an_axis():
+    """The wrapper-free mean falls back to numpy's for arrays that are not float64."""
+    assert mean(np.array([[1, 2], [3, 5]]), axis=0).tolist() == [2.0, 3.5]
+    assert mean(np.array([[1.0, 2.0], [3.0, 5.0]]), axis=0).tolist() == [2.0, 3.5]
+    assert mean(np.array([1, 2, 6])) == 3.0

@@ -207,3 +207,21 @@ def test_a_stimulus_firing_exactly_at_min_firing_reacts():
     d = make_org(at, w, "v0").decide(stim)
     assert d.n_reacting >= 1 and float(d.winner_indicator.min()) == top
     assert len(d.winners) == d.n_reacting
+
+
+def test_the_reactive_velocity_is_the_mean_of_the_winners_pulls_by_hand():
+    """One rule, IF prob IS large_pos THEN ddist IS large_neg: Eq. 3 over one cluster gives
+    every reacting stimulus that rule's DIST' (m E / m D = E), -1, a full step toward it
+    (section 8). The intended velocity is the mean of the winners' pulls, STEP times the
+    mean of the unit vectors toward them, worked out here from the winners' cells."""
+    sc = _scenario(0.5, instincts=["IF prob IS large_pos THEN ddist IS large_neg"], separation=False,
+                   relative_prob=False, num_objects=12, longterm_rules=[])
+    w = World(sc)
+    stim = w.sense("v0")
+    d = make_org(sc, w, "v0").decide(stim)
+    assert len(d.winners) == 12 and d.lt_goals == 0
+    xy = np.asarray(w.vessels["v0"].position[:2])
+    units = [(w.positions[c][:2] - xy) / np.hypot(*(w.positions[c][:2] - xy)) for c in d.winners]
+    by_hand = STEP * np.sum(units, axis=0) / 12.0
+    assert np.asarray(d.intended) == pytest.approx(by_hand, rel=1e-12)
+    assert np.hypot(*by_hand) < 0.999 * STEP  # the winners lie in several directions: the mean is shorter
