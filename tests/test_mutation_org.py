@@ -398,3 +398,4 @@ def test_mean_of_integers_along_an_axis():
     assert mean(np.array([[1, 2], [3, 5]]), axis=0).tolist() == [2.0, 3.5]
     assert mean(np.array([[1.0, 2.0], [3.0, 5.0]]), axis=0).tolist() == [2.0, 3.5]
     assert mean(np.array([1, 2, 6])) == 3.0
+    assert mean(np.array([[1.0, 2.0], [3.0, 6.0]])) == 3.0  # no axis: over every element
