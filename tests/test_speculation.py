@@ -529,3 +529,17 @@ def test_an_adopted_rule_experiment_is_released_to_learn_like_any_rule(setup):
     assert len(mine) == 1 and mine[0].protected is False
     inst = [mo.protected for mo in rt.items if mo.origin == "instinct"]
     assert len(inst) == 3 and all(inst)  # the scenario file's instinct 3 and the two separation rules
+
+
+def test_an_experiment_goes_to_a_worker_and_back_as_written():
+    """What the worker pipe carries: an experiment's dict and back, for each kind; a dict
+    without the optional fields is the experiment of that kind with none."""
+    rule = {"condition": {"type": 5, "active": [True, False], "values": [0.5, 0.0]}, "effect": None}
+    for e in (Experiment("none"), Experiment("param", 7.0), Experiment("rule", None, rule),
+              Experiment("modify", 3.0, rule)):
+        d = e.to_dict()
+        assert d == {"kind": e.kind, "value": e.value, "rule": e.rule}
+        back = Experiment.from_dict(d)
+        assert (back.kind, back.value, back.rule) == (e.kind, e.value, e.rule)
+    bare = Experiment.from_dict({"kind": "param"})
+    assert (bare.kind, bare.value, bare.rule) == ("param", None, None)
