@@ -756,7 +756,7 @@ def test_column_bounds_ignore_nan_column_by_column():
     assert lo.tolist() == [-2.0, 3.0, 5.0] and hi.tolist() == [1.0, 4.0, 7.0]
 
 
-def _one_cluster_plan(space, structure=False):
+def _two_cluster_plan(space, structure=False):
     """A plan of two clusters: PROB 0.01 / DIST 3700 m, and PROB 0.5 alone (RT)."""
     a = PropertyObject(RT).set(P.PROB, 0.01).set(P.DIST, 3700.0)
     b = PropertyObject(RT).set(P.PROB, 0.5)
@@ -774,8 +774,8 @@ def test_a_plan_built_alone_is_the_reference_and_clamps_log_m_at_zero():
     Eq. 2's m is at most 1, so log m is clamped at 0. To the PROB-only cluster (M = 1,
     N = 1): exp(-5 (0.49 / 0.5)^2) = exp(-4.802)."""
     space = _space()
-    plan, a, (va, aa, ty) = _one_cluster_plan(space)
-    built, _, _ = _one_cluster_plan(space, structure=True)
+    plan, a, (va, aa, ty) = _two_cluster_plan(space)
+    built, _, _ = _two_cluster_plan(space, structure=True)
     U = np.array([a.values, PropertyObject(RT).set(P.PROB, 0.3).set(P.DIST, 8000.0).values])
     m = plan.membership(U[:, plan.cols])
     ref = _membership_1t(space, U, a.active, RT, va, aa, ty)
@@ -792,7 +792,7 @@ def test_a_plan_built_alone_is_the_reference_and_clamps_log_m_at_zero():
 
 def test_a_plan_with_nothing_to_match_or_no_input_gives_zeros_of_its_shape():
     space = _space()
-    plan, a, _ = _one_cluster_plan(space)
+    plan, a, _ = _two_cluster_plan(space)
     assert plan.membership(np.zeros((0, len(plan.cols)))).shape == (0, 2)
     internal = PropertyObject(IRT).set(P.DPOS, [1.0, 2.0, 0.0])  # another type: no cluster can match
     dead = fuzzy.MembershipPlan(space, internal.active, IRT, np.array([a.values]), np.array([a.active]),
@@ -806,7 +806,7 @@ def test_a_plan_over_many_rows_with_a_merged_tail_is_the_reference():
     """More rows than a block, the last few joining the block before it: the workspace
     holds the longest block, and every row is the reference's."""
     space = _space()
-    plan, a, (va, aa, ty) = _one_cluster_plan(space)
+    plan, a, (va, aa, ty) = _two_cluster_plan(space)
     bs = fuzzy.block_size(plan.J, len(plan.cols))
     rng = np.random.default_rng(3)
     S = 2 * bs + 5
@@ -824,7 +824,7 @@ def test_a_plan_s_structure_tiles_and_index_are_kept_and_read_only():
     scratch is new on every call. all_gauss tells the Gaussian-only plan from one with a
     triangular column. A reaction plan indexes its effect columns by position."""
     space = _space()
-    plan, _, _ = _one_cluster_plan(space)
+    plan, _, _ = _two_cluster_plan(space)
     st = plan.structure
     assert st.all_gauss is True
     for arr in (st.cols, st.W, st.lo, st.hi, st.gcols, st.sigma, st.pa):
@@ -846,11 +846,9 @@ def test_a_plan_s_structure_tiles_and_index_are_kept_and_read_only():
 
 # -- the row's caches (surviving mutants of org_agent/memory.py, stop 29) -----------------
 
-def _cons(dx, dy, protected=False):
-    mo = MemoryObject(PropertyObject(IRT).set(P.DPOS, [dx, dy, 0.0]),
-                      PropertyObject(IRT).set(P.DPOS, [dx * 0.8, dy * 0.8, 0.0]), origin="constraint")
-    mo.protected = protected
-    return mo
+def _cons(dx, dy):
+    return MemoryObject(PropertyObject(IRT).set(P.DPOS, [dx, dy, 0.0]),
+                        PropertyObject(IRT).set(P.DPOS, [dx * 0.8, dy * 0.8, 0.0]), origin="constraint")
 
 
 def test_plans_are_read_only_as_built():
