@@ -186,7 +186,7 @@ def parse_rule(text: str, space: PropertySpace, default_type: int = EXTERNAL | R
 
 
 def _fmt(v: np.ndarray) -> str:
-    return ",".join(f"{x:.6g}" for x in v)
+    return ",".join([f"{x:.6g}" for x in v.tolist()])  # Python floats format faster, to the same text
 
 
 #: rule texts by content: a rule base is written out every iteration (rulebase.jsonl, the
@@ -215,8 +215,9 @@ def _rule_text(mo: MemoryObject) -> str:
     conds = [f"{NAMES[p]} IS {_fmt(mo.condition.values[PropertySpace.cols(p)])}" for p in mo.condition.props()]
     text = f"{head}: IF " + " AND ".join(conds)
     if mo.effect is not None and mo.effect.active.any():
-        motor = [p for p in mo.effect.props() if p in MOTOR]
-        intent = [p for p in mo.effect.props() if p not in MOTOR]
+        props = mo.effect.props()
+        motor = [p for p in props if p in MOTOR]
+        intent = [p for p in props if p not in MOTOR]
         if motor:
             text += " THEN " + " AND ".join(f"{NAMES[p]} IS {_fmt(mo.effect.values[PropertySpace.cols(p)])}" for p in motor)
         if intent:

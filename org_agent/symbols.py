@@ -16,6 +16,8 @@ from org_agent.properties import N_PROPS, P, PropertySpace
 
 __all__ = ["PropertyObject", "StimulusBatch", "MemoryObject"]
 
+_BY_INDEX = tuple(sorted(P))  # P(i) is _BY_INDEX[i]: the members without the enum's lookup
+
 
 @dataclass
 class PropertyObject:
@@ -42,7 +44,7 @@ class PropertyObject:
         return StimulusBatch(self.type, self.active[None, :].copy(), self.values[None, :].copy())
 
     def props(self) -> list[P]:
-        return [P(i) for i in np.flatnonzero(self.active)]
+        return [_BY_INDEX[i] for i, on in enumerate(self.active.tolist()) if on]
 
 
 @dataclass
