@@ -12,6 +12,8 @@ An ORG holds no world: it sees :class:`world.Stimuli` and returns a :class:`worl
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -108,6 +110,9 @@ class Org:
                                   o.variant)
             _learn_rules(self.idle_core, o.idle_longterm_rules, EXTERNAL | LONGTERM, "rule")
         self.num_objects = o.num_objects
+        #: the sonar depth the ORG asks for (its SNR_DEPTH, an internal parameter that
+        #: speculation may change); None: the vessel's, as it is
+        self.sonar_depth: float | None = None
         self.prob: float | None = None
         self.dprob = 0.0
         self.internal_map = np.full(n_cells, np.nan)
@@ -234,7 +239,8 @@ class Org:
                     self.num_objects = attention_change(space, self.num_objects, float(dnum[0, 0]))
         self.pending = (intended.copy(), self.v_prev.copy())
         centroid = tuple(mean(stim.pos[win], axis=0).tolist()) if win.size else None  # Python floats
-        move = Move(velocity=(float(requested[0]), float(requested[1])), sonar_depth_m=vessel.sonar_depth_m,
+        depth = vessel.sonar_depth_m if self.sonar_depth is None else self.sonar_depth
+        move = Move(velocity=(float(requested[0]), float(requested[1])), sonar_depth_m=depth,
                     attention=self.num_objects)
         return Decision(move, self.iteration, stim.n, n_reacting, stim.idx[win], indicator[win],
                         r.strengths[win] if r.strengths.size else np.zeros((win.size, 0)), r.cluster_ids,
@@ -289,14 +295,20 @@ class Org:
     # -- knowledge and state -----------------------------------------------------------
     def knowledge(self) -> dict:
         """What speculation may hand over: memory and parameters, not the vessel's state."""
-        return {"core": self.core.to_state(), "num_objects": self.num_objects,
+        return {"core": self.core.to_state(), "num_objects": self.num_objects, "sonar_depth": self.sonar_depth,
                 "shared_ids": list(self.shared_ids)}
 
     def adopt(self, knowledge: dict) -> None:
+        depth = knowledge.get("sonar_depth")  # checked first: a refused knowledge changes nothing
+        if depth is not None:
+            depth = float(depth)
+            if not math.isfinite(depth) or depth < 0:
+                raise ValueError(f"knowledge: sonar depth {depth!r} is not a depth")
         history = self.core.history
         self.core.load_state(knowledge["core"])
         self.core.history = history
         self.num_objects = int(knowledge["num_objects"])
+        self.sonar_depth = depth
         self.shared_ids = [int(v) for v in knowledge.get("shared_ids", [])]
 
     def to_state(self) -> dict:

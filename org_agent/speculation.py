@@ -52,8 +52,8 @@ __all__ = ["Experiment", "SpecJob", "SpecResult", "make_experiments", "param_kno
 
 @dataclass
 class Experiment:
-    kind: str  # "none" | "param" | "rule"
-    value: float | None = None  # NUM_OBJECTS for "param"
+    kind: str  # "none" | "param" | "rule" | "modify" | "depth"
+    value: float | None = None  # NUM_OBJECTS for "param", the sonar depth (m) for "depth"
     rule: dict | None = None  # MemoryObject state for "rule"
 
     def to_dict(self) -> dict:
@@ -106,14 +106,22 @@ def param_known(org, value: float) -> bool:
     return bool(ind.size) and float(ind[0]) >= org.core.rows["rt"].t_e
 
 
-def make_experiments(org, iteration: int, tries: int = 8) -> list[Experiment]:
-    """The experiments of this speculation, drawn from the (seed, vessel, iteration) stream."""
+def depth_known(org, depth: float) -> bool:
+    """Whether REACT knows SNR_DEPTH = ``depth`` (a sonar depth that won before)."""
+    cond = PropertyObject(PARAM_TYPE).set(P.SNR_DEPTH, float(depth))
+    ind = org.core.react(cond.as_batch()).indicator
+    return bool(ind.size) and float(ind[0]) >= org.core.rows["rt"].t_e
+
+
+def make_experiments(org, iteration: int, tries: int = 8, depth_now: float | None = None) -> list[Experiment]:
+    """The experiments of this speculation, drawn from the (seed, vessel, iteration) stream.
+    ``depth_now``: the vessel's sonar depth, which a depth experiment does not draw."""
     from org_agent.memory import _mo_to_state
 
     spec = org.scenario.speculation
     rng = rng_for(org.seed, org.vessel_index, iteration, SPECULATION)
     kinds = [k for k, on in (("param", spec.param_experiments), ("rule", spec.new_rules),
-                             ("modify", spec.modify_rules)) if on]
+                             ("modify", spec.modify_rules), ("depth", spec.depth_experiments)) if on]
     out: list[Experiment] = []
     if not kinds:
         return out
@@ -127,6 +135,14 @@ def make_experiments(org, iteration: int, tries: int = 8) -> list[Experiment]:
             exp = _modified_rule(org, rng, tries)
             if exp is not None:
                 out.append(exp)
+        elif kind == "depth":
+            now = org.sonar_depth if org.sonar_depth is not None else depth_now
+            depths = [float(d) for d in org.scenario.sonar.sonar_depths_m if now is None or float(d) != float(now)]
+            for _ in range(tries if depths else 0):
+                d = depths[int(rng.integers(len(depths)))]
+                if not depth_known(org, d):
+                    out.append(Experiment("depth", d))
+                    break
         elif kind == "param":
             for _ in range(tries):
                 v = int(rng.integers(lo, hi + 1))
@@ -193,6 +209,8 @@ def run_alternate(job: SpecJob, scenario, table, own: bool = False) -> SpecResul
     exp = job.experiment
     if exp.kind == "param":
         org.num_objects = int(exp.value)
+    elif exp.kind == "depth":
+        org.sonar_depth = float(exp.value)
     elif exp.kind == "rule":
         # the experiment is held for the whole alternate: unprotected, LEARN's
         # replacement of the least relevant cluster took a fresh rule out of a full row
@@ -233,7 +251,8 @@ def speculate(org, snapshot, sharing: str, runner: Runner) -> dict:
     adopts the best alternate's knowledge if it beats the unchanged one. Returns a log
     entry."""
     iteration = snapshot.iteration
-    exps = make_experiments(org, iteration)
+    own = snapshot.vessels.get(org.vessel_id)
+    exps = make_experiments(org, iteration, depth_now=None if own is None else own.sonar_depth_m)
     entry = {"iteration": iteration, "vessel": org.vessel_id, "experiments": [e.to_dict() for e in exps],
              "scores": [], "adopted": None}
     if not exps:
@@ -269,9 +288,15 @@ def speculate(org, snapshot, sharing: str, runner: Runner) -> dict:
         for mo in org.core.rows["rt"].items:
             if mo.origin == "speculation" and mo.protected:
                 mo.protected = False
-        if win.experiment.kind == "param":
-            org.num_objects = int(win.experiment.value)
-            cond = PropertyObject(PARAM_TYPE).set(P.NUM_OBJECTS, win.experiment.value)
+        if win.experiment.kind in ("param", "depth"):
+            # the value that won, as an internal rule REACT then knows (Speculation.m)
+            if win.experiment.kind == "param":
+                org.num_objects = int(win.experiment.value)
+                prop = P.NUM_OBJECTS
+            else:
+                org.sonar_depth = float(win.experiment.value)
+                prop = P.SNR_DEPTH
+            cond = PropertyObject(PARAM_TYPE).set(prop, win.experiment.value)
             eff = PropertyObject(PARAM_TYPE).set(P.DPROB, SETS["small_neg"])
             org.core.learn(MemoryObject(cond, eff, origin="speculation"), iteration)
     return entry

@@ -324,6 +324,9 @@ class SpeculationSpec(_Model):
     #: adopting it cost whole runs (docs/notes-search.md section 26; 0.05 before)
     margin_abs: float = Field(3.0, ge=0)
     param_experiments: bool = True
+    #: experiments on the sonar depth (the seed's SNR_DEPTH, an internal parameter): an
+    #: alternate sails with another of the table's sonar depths
+    depth_experiments: bool = False
     new_rules: bool = True
     #: experiments that move one condition value of an existing rule (section VII.D)
     modify_rules: bool = False
