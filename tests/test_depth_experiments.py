@@ -149,8 +149,12 @@ def test_the_depth_is_knowledge_and_a_broken_one_is_refused():
     assert np.array_equal(np.array(before["core"]["rows"]["rt"]["ids"]), np.array(back.core.rows["rt"].ids))
 
 
-def test_off_by_default_and_the_other_kinds_unchanged():
+def test_on_by_default_taking_turns_with_the_other_kinds():
     sc = load_scenario("paper-fig15")
-    assert sc.speculation.depth_experiments is False
-    sc2, w, org = _fig15(depths=False, others=True)
+    assert sc.speculation.depth_experiments is True and sc.speculation.alternates == 2
+    _, w, org = _fig15(depths=True, others=True)
+    # three kinds, two alternates: each speculation (every 5 iterations) starts one kind later
+    kinds = [[e.kind for e in make_experiments(org, it, depth_now=10.0)] for it in (5, 10, 15, 20)]
+    assert kinds == [["rule", "depth"], ["depth", "param"], ["param", "rule"], ["rule", "depth"]]
+    _, w, org = _fig15(depths=False, others=True)
     assert [e.kind for e in make_experiments(org, 10, depth_now=10.0)] == ["param", "rule"]

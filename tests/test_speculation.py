@@ -19,6 +19,7 @@ from world.world import World
 @pytest.fixture
 def setup():
     sc = load_scenario("paper-fig15")
+    sc.speculation.depth_experiments = False  # the param and rule kinds (the depth's: test_depth_experiments)
     w = World(sc)
     org = make_org(sc, w, "v0")
     for _ in range(5):
@@ -493,6 +494,7 @@ def test_a_rule_experiment_is_held_through_a_full_row_for_the_whole_alternate():
     from org_agent.memory import _mo_from_state
 
     sc = load_scenario("paper-fig15")
+    sc.speculation.depth_experiments = False  # a rule alternate at every speculation
     w = World(sc)
     org = make_org(sc, w, "v0")
     for _ in range(70):  # the row fills at iteration 70 (12 of 12)

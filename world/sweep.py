@@ -49,8 +49,8 @@ import numpy as np
 
 from world.detection import directional_gain
 
-__all__ = ["SweepWidth", "lateral_range_curve", "se_many", "sweep_width", "sweep_width_estimate", "bound_t90",
-           "prior_area_90"]
+__all__ = ["SweepWidth", "lateral_range_curve", "se_many", "sweep_width", "widest_sweep", "sweep_width_estimate",
+           "bound_t90", "prior_area_90"]
 
 
 @dataclass
@@ -188,6 +188,29 @@ def prior_area_90(world, fraction: float = 0.9) -> float:
     cum = np.cumsum(order)
     k = int(np.searchsorted(cum, fraction * cum[-1] * (1 - 1e-12)) + 1)
     return min(k, col.size) * world.grid.cell_x * world.grid.cell_y
+
+
+def distinct_sonar_depths(table) -> list[float]:
+    """The table's sonar depths, each kept only if its SE differs from every depth kept
+    before it (equal SE: the same sonar for every target, so the same W)."""
+    kept: list[int] = []
+    for k in range(len(table.sonar_depths)):
+        if not any(np.array_equal(table.se[:, :, k], table.se[:, :, j]) for j in kept):
+            kept.append(k)
+    return [float(table.sonar_depths[k]) for k in kept]
+
+
+def widest_sweep(world, **kw) -> SweepWidth:
+    """W at the sonar depth where it is widest: the most a vessel that may choose its
+    depth clears per unit track. A bound for such a vessel too: at each ping the area
+    it sweeps, summed over the depth levels, is L W(d) s for the depth d it is at, so at
+    most L max_d W(d) s (W is the mean over the levels)."""
+    best = None
+    for d in distinct_sonar_depths(world.table):
+        sw = sweep_width(world, d, **kw)
+        if best is None or sw.width_m > best.width_m:
+            best = sw
+    return best
 
 
 def sweep_width_estimate(world, vessel_id: str | None = None) -> float:
