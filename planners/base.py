@@ -13,7 +13,27 @@ from abc import ABC, abstractmethod
 
 from world.physics import Move
 
-__all__ = ["Planner"]
+__all__ = ["Planner", "sonar_choice"]
+
+
+def sonar_choice(world, sonar_depth_m):
+    """(the depth a baseline sails at, None for each vessel's own; the sweep width W there,
+    None for the vessels' own depth, left to the planner). ``sonar_depth_m``: None (each
+    vessel's depth, as the scenario starts it), ``"widest"`` (the table's depth where W is
+    widest: what a human picking one depth for the whole search would choose) or a depth
+    in metres (snapped to the table's)."""
+    from world.physics import snap_sonar_depth
+    from world.sweep import sweep_width, widest_sweep
+
+    if sonar_depth_m is None:
+        return None, None
+    if sonar_depth_m == "widest":
+        sw = widest_sweep(world)
+        return sw.sonar_depth_m, sw.width_m
+    if isinstance(sonar_depth_m, str):
+        raise ValueError(f"sonar_depth_m {sonar_depth_m!r}: a depth in metres, 'widest' or none")
+    d = snap_sonar_depth(float(sonar_depth_m), world.table.sonar_depths)
+    return d, sweep_width(world, d).width_m
 
 
 class Planner(ABC):

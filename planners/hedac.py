@@ -56,7 +56,7 @@ import math
 
 import numpy as np
 
-from planners.base import Planner
+from planners.base import Planner, sonar_choice
 from planners.lawnmower import inertia_request
 from world.bayes import bayes_no_detection
 from world.physics import Move, filter_move
@@ -119,7 +119,10 @@ class HedacPlanner(Planner):
 
     def __init__(self, length_m: float | None = None, length_factor: float = 0.7, exponent: float = 2.0,
                  predict_others: bool = True, compensate_inertia: bool = True, footprint_factor: float = 0.5,
-                 own_ping: bool = False):
+                 own_ping: bool = False, sonar_depth_m: float | str | None = None):
+        """``sonar_depth_m``: see :func:`planners.base.sonar_choice` (None: the vessels' own)."""
+        self.sonar_depth_m = sonar_depth_m
+        self.depth: float | None = None
         self.footprint_factor = float(footprint_factor)
         self.own_ping = bool(own_ping)
         self.footprint_m = 0.0
@@ -137,10 +140,14 @@ class HedacPlanner(Planner):
 
     def reset(self, world) -> None:
         g = world.grid
+        self.depth, width = sonar_choice(world, self.sonar_depth_m)
+        if width is not None:
+            self.sweep_width_m = width
         if self.length_m is None:
             from world.sweep import sweep_width
 
-            self.sweep_width_m = sweep_width(world).width_m
+            if self.sweep_width_m is None:
+                self.sweep_width_m = sweep_width(world).width_m
             self.length_m = min(self.length_factor * self.sweep_width_m, math.hypot(g.size[0], g.size[1]))
         self.beta = 1.0 / self.length_m ** 2
         self._bases = (dct_basis(g.nx), dct_basis(g.ny))
@@ -171,7 +178,7 @@ class HedacPlanner(Planner):
     def _decide(self, vid: str, world, p_map: np.ndarray) -> Move:
         st = world.vessels[vid]
         if self.own_ping:
-            ahead = filter_move(st, Move(st.velocity[:2], st.sonar_depth_m), world.step_m, world.inertia,
+            ahead = filter_move(st, Move(st.velocity[:2], self._depth(st)), world.step_m, world.inertia,
                                 world.grid.size, world.table.sonar_depths)
             idx, pd = world.ping_pd(ahead)
             p_map = p_map.copy()
@@ -186,7 +193,10 @@ class HedacPlanner(Planner):
             u = np.array([math.cos(h), math.sin(h)])
         self.last[vid] = {"iteration": world.iteration, "gradient": grad, "heading_deg": math.degrees(math.atan2(u[1], u[0]))}
         r = inertia_request(u, st.velocity[:2], world.step_m, world.inertia) if self.compensate else u
-        return Move(velocity=(float(r[0] * world.step_m), float(r[1] * world.step_m)), sonar_depth_m=st.sonar_depth_m)
+        return Move(velocity=(float(r[0] * world.step_m), float(r[1] * world.step_m)), sonar_depth_m=self._depth(st))
+
+    def _depth(self, st) -> float:
+        return st.sonar_depth_m if self.depth is None else self.depth
 
     def decide(self, vid: str, stim, world) -> Move:
         return self._decide(vid, world, world.view(vid))
@@ -207,7 +217,7 @@ class HedacPlanner(Planner):
         return out
 
     def params(self) -> dict:
-        return {"alpha": self.alpha, "beta": self.beta, "length_m": self.length_m,
+        return {"alpha": self.alpha, "beta": self.beta, "length_m": self.length_m, "sonar_depth_m": self.depth,
                 "length_factor": self.length_factor, "sweep_width_m": self.sweep_width_m,
                 "exponent": self.exponent, "predict_others": self.predict_others,
                 "footprint_factor": self.footprint_factor, "footprint_sigma_m": self.footprint_m,

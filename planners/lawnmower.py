@@ -25,7 +25,7 @@ import math
 
 import numpy as np
 
-from planners.base import Planner
+from planners.base import Planner, sonar_choice
 from world.physics import Move
 
 __all__ = ["LawnmowerPlanner", "plan_lanes", "inertia_request"]
@@ -34,6 +34,9 @@ __all__ = ["LawnmowerPlanner", "plan_lanes", "inertia_request"]
 def plan_lanes(size_xy, cell_xy, k: int, width_m: float, along: int | None = None) -> dict:
     """Lane geometry: along axis (0 = lanes along x), strips [(lo, hi)] across, and per
     strip the lane segments [((x0, y0), (x1, y1)), ...] ordered lo to hi."""
+    if not width_m > 0:
+        raise ValueError(f"lane spacing needs a sweep width above 0, got {width_m} m (a sonar that detects "
+                         "nothing at this depth)")
     if along is None:
         along = 0 if size_xy[0] >= size_xy[1] else 1
     la, lc = float(size_xy[along]), float(size_xy[1 - along])
@@ -104,8 +107,11 @@ class LawnmowerPlanner(Planner):
     name = "lawnmower"
 
     def __init__(self, sweep_width_m: float | None = None, lookahead_steps: float = 1.5,
-                 compensate_inertia: bool = True):
+                 compensate_inertia: bool = True, sonar_depth_m: float | str | None = None):
+        """``sonar_depth_m``: see :func:`planners.base.sonar_choice` (None: the vessels' own)."""
         self.sweep_width_m = sweep_width_m
+        self.sonar_depth_m = sonar_depth_m
+        self.depth: float | None = None
         self.lookahead_steps = float(lookahead_steps)
         self.compensate = compensate_inertia
         self.plan: dict | None = None
@@ -115,10 +121,11 @@ class LawnmowerPlanner(Planner):
         self.strip_of: dict[str, int] = {}
 
     def reset(self, world) -> None:
+        self.depth, width = sonar_choice(world, self.sonar_depth_m)
         if self.sweep_width_m is None:
             from world.sweep import sweep_width
 
-            self.sweep_width_m = sweep_width(world).width_m
+            self.sweep_width_m = width if width is not None else sweep_width(world).width_m
         size = world.grid.size[:2]
         cell = (world.grid.cell_x, world.grid.cell_y)
         vids = list(world.vessel_ids)
@@ -169,10 +176,11 @@ class LawnmowerPlanner(Planner):
         n = float(np.hypot(*u))
         u = u / n if n > 0 else np.array([math.cos(math.radians(st.heading_deg)), math.sin(math.radians(st.heading_deg))])
         r = inertia_request(u, st.velocity[:2], world.step_m, world.inertia) if self.compensate else u
-        return Move(velocity=(float(r[0] * world.step_m), float(r[1] * world.step_m)), sonar_depth_m=st.sonar_depth_m)
+        depth = st.sonar_depth_m if self.depth is None else self.depth
+        return Move(velocity=(float(r[0] * world.step_m), float(r[1] * world.step_m)), sonar_depth_m=depth)
 
     def params(self) -> dict:
         p = self.plan or {}
-        return {"sweep_width_m": self.sweep_width_m, "lanes_along": "xy"[p.get("along", 0)],
+        return {"sweep_width_m": self.sweep_width_m, "sonar_depth_m": self.depth, "lanes_along": "xy"[p.get("along", 0)],
                 "lanes_per_strip": [len(s) for s in p.get("lanes", [])], "lane_spacing_m": p.get("spacing", []),
                 "strip_of": self.strip_of, "passes_completed": self.passes}

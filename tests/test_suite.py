@@ -154,11 +154,16 @@ def test_the_shipped_suite_declares_the_issue_cases():
     assert {"paper-fig13", "paper-fig15", "paper-fig16", "paper-fig15-x3", "harbour-x3"} <= set(names)
     assert sum(c.random_seed is not None for c in s.cases) == 6
     assert all(c.seeds == [0, 1, 2] for c in s.cases)
-    assert list(s.variants) == ["org", "org-nospec", "org-nolearn", "lawnmower", "hedac", "greedy"]
-    org, nospec, nolearn = (s.variants[k] for k in ("org", "org-nospec", "org-nolearn"))
+    assert list(s.variants) == ["org", "org-nospec", "org-nolearn", "org-nodepth", "lawnmower", "hedac", "greedy",
+                                "lawnmower-widest", "hedac-widest"]
+    org, nospec, nolearn, nodepth = (s.variants[k] for k in ("org", "org-nospec", "org-nolearn", "org-nodepth"))
     case = s.cases[names.index("harbour-x3")]
-    assert case_scenario(case, org).speculation.enabled
+    assert case_scenario(case, org).speculation.enabled and case_scenario(case, org).speculation.depth_experiments
     assert not case_scenario(case, nospec).speculation.enabled
+    only = case_scenario(case, nodepth).speculation
+    assert only.enabled and not only.depth_experiments and only.param_experiments and only.new_rules
+    for name, cls in (("lawnmower-widest", "lawnmower"), ("hedac-widest", "hedac")):
+        assert s.variants[name].planner == cls and s.variants[name].params == {"sonar_depth_m": "widest"}
     sc = case_scenario(case, nolearn)
     assert not sc.org.learn_constraints and not sc.org.self_reflect and sc.speculation.enabled
     starts = [v.start_m[:2] for v in sc.vessels]

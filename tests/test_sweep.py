@@ -106,3 +106,57 @@ def test_bound_hot_spot_prior_needs_only_the_hot_cell():
     w = World(sc, table=_flat_table(200.0, 10000.0))
     assert prior_area_90(w) == pytest.approx(1e6)
     assert bound_t90(w, 6000.0)["t90"] == 1
+
+
+def _two_depth_table(se_shallow: float, se_deep: float, size=16000.0) -> SETable:
+    """_flat_table with SE ``se_shallow`` at the 10 m sonar depth and ``se_deep`` at 50 m."""
+    t = _flat_table(0.0, size)
+    se = t.se.copy()
+    se[:, :, 0], se[:, :, 1] = se_shallow, se_deep
+    return SETable(t.platform_x, t.platform_y, t.sonar_depths, t.azimuths_deg, t.ranges, t.depths, se, "test")
+
+
+def test_the_widest_sweep_is_at_the_depth_that_sees_and_equal_depths_count_once():
+    from world.sweep import distinct_sonar_depths, widest_sweep
+
+    R = 3000.0
+    # at 10 m the sonar hears nothing (Pd ~ 0, W ~ 0); at 50 m it is a cookie cutter (W = 2R)
+    w = World(_scenario(R), table=_two_depth_table(-200.0, 200.0))
+    assert w.vessels["v0"].sonar_depth_m == 10.0 and sweep_width(w).width_m < 1.0
+    wide = widest_sweep(w)
+    assert wide.sonar_depth_m == 50.0 and wide.width_m == pytest.approx(6000.0, rel=3e-3)
+    assert distinct_sonar_depths(w.table) == [10.0, 50.0]
+    same = World(_scenario(R), table=_two_depth_table(200.0, 200.0))
+    assert distinct_sonar_depths(same.table) == [10.0]  # the same SE: the same W, computed once
+    assert widest_sweep(same).sonar_depth_m == 10.0
+    # the bound follows the widest W: a uniform 16 x 16 km area, one vessel
+    b = bound_t90(w, wide.width_m)
+    assert b["t90"] == math.ceil(0.9 * 16000.0 ** 2 / (wide.width_m * w.step_m))
+
+
+def test_the_baselines_sail_at_the_widest_depth_when_asked():
+    from planners import HedacPlanner, LawnmowerPlanner
+
+    w = World(_scenario(3000.0), table=_two_depth_table(-200.0, 200.0))
+    stim = w.sense("v0")
+    with pytest.raises(ValueError, match="sweep width above 0"):
+        LawnmowerPlanner().reset(w)  # at 10 m this sonar detects nothing: no lanes to space
+    own = LawnmowerPlanner(sweep_width_m=6000.0)
+    own.reset(w)
+    assert own.decide("v0", stim, w).sonar_depth_m == 10.0 and own.params()["sonar_depth_m"] is None
+    deep = LawnmowerPlanner(sonar_depth_m="widest")
+    deep.reset(w)
+    assert deep.decide("v0", stim, w).sonar_depth_m == 50.0
+    # lanes spaced by the W of the depth it sails at: 16 km in ceil(16 / 6) = 3 lanes
+    assert deep.sweep_width_m == pytest.approx(6000.0, rel=3e-3)
+    assert deep.params()["lane_spacing_m"] == [pytest.approx(16000.0 / 3)]
+    fixed = LawnmowerPlanner(sonar_depth_m=47.0)  # snapped to the table's 50 m
+    fixed.reset(w)
+    assert fixed.depth == 50.0
+    h = HedacPlanner(sonar_depth_m="widest")
+    h.reset(w)
+    assert h.decide("v0", stim, w).sonar_depth_m == 50.0 and h.sweep_width_m == pytest.approx(6000.0, rel=3e-3)
+    with pytest.raises(ValueError, match="sonar_depth_m 'deepest'"):
+        LawnmowerPlanner(sonar_depth_m="deepest").reset(w)
+    # the world takes the depth at the next step
+    assert w.step({"v0": deep.decide("v0", stim, w)})["v0"].sonar_depth_m == 50.0

@@ -23,7 +23,9 @@ Definitions (what ``orgsearch bench`` reports):
   prior mass; the smallest such area, A90, is the area of the fewest grid columns that
   carry 90% of the prior mass (A90 = 0.9 A for a uniform prior; less with hot spots,
   which a planner may clear first). K vessels need at least
-  ``t90_bound = ceil(A90 / (K W s))`` iterations.
+  ``t90_bound = ceil(A90 / (K W s))`` iterations. A vessel may change its sonar depth
+  (the ORG's speculation does), so the bench takes W at the table's depth where it is
+  widest (:func:`widest_sweep`).
 
 How good a bound this is, honestly:
 - optimistic for the planner in two ways: a swept cell with q < 1 keeps part of its

@@ -39,7 +39,7 @@ def bench(scenario, out_dir, agents: int | None = None, seed: int | None = None,
     from services.runs.local import run_local
     from world.fleet import with_vessels
     from world.sonar import build_sonar
-    from world.sweep import bound_t90, sweep_width
+    from world.sweep import bound_t90, sweep_width, widest_sweep
     from world.world import World
 
     log = log or (lambda msg: None)
@@ -52,10 +52,14 @@ def bench(scenario, out_dir, agents: int | None = None, seed: int | None = None,
     t0 = time.perf_counter()
     table = build_sonar(sc)
     world = World(sc, table, sharing=sharing)
-    sw = sweep_width(world)
-    bound = bound_t90(world, sw.width_m)
-    bound["pnd_width_m"] = sw.pnd_width(float(world.prior.mean()))
-    log(f"sweep width W = {sw.width_m:.0f} m (T_physical {world.t_physical:.0f} m, step {world.step_m:.1f} m); "
+    sw = sweep_width(world)  # at the vessels' sonar depth: the lawnmower's lane spacing
+    # the bound at the widest depth: the ORG may change its sonar depth (speculation does)
+    wide = widest_sweep(world)
+    bound = bound_t90(world, wide.width_m)
+    bound["pnd_width_m"] = wide.pnd_width(float(world.prior.mean()))
+    bound["sonar_depth_m"] = wide.sonar_depth_m
+    log(f"sweep width W = {sw.width_m:.0f} m at the vessels' sonar depth, {wide.width_m:.0f} m at "
+        f"{wide.sonar_depth_m:.0f} m, the widest (T_physical {world.t_physical:.0f} m, step {world.step_m:.1f} m); "
         f"bound t90 = {bound['t90']} iterations")
     summaries = {}
     log("running org ...")
@@ -77,7 +81,7 @@ def bench(scenario, out_dir, agents: int | None = None, seed: int | None = None,
         "iterations": sc.run.iterations,
         "sharing": sharing,
         "planners": summaries,
-        "bound": {"sweep_width_m": sw.width_m, "t90": bound["t90"],
+        "bound": {"sweep_width_m": wide.width_m, "t90": bound["t90"],
                   **{k: v for k, v in bound.items() if k not in ("sweep_width_m", "t90")}},
         "ratios": {"org/lawnmower": _ratio(t90["org"], t90["lawnmower"]),
                    "org/hedac": _ratio(t90["org"], t90["hedac"]),

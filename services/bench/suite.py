@@ -64,7 +64,8 @@ __all__ = ["Suite", "Case", "Variant", "SuiteError", "load_suite", "default_suit
 
 #: the ratios of median t90 reported per case, numerator / denominator
 RATIOS = ("org/lawnmower", "org/hedac", "org/greedy", "org/bound", "org/org-nospec", "org/org-nolearn",
-          "hedac/lawnmower", "lawnmower/bound")
+          "org/org-nodepth", "org/lawnmower-widest", "org/hedac-widest", "hedac/lawnmower", "lawnmower/bound",
+          "lawnmower-widest/bound")
 BASELINES = ("lawnmower", "hedac", "greedy")
 #: the moved starts, in order: unmoved, then 1 m east, north, west, south (metres)
 START_OFFSETS_M = ((0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0))
@@ -327,12 +328,12 @@ def _run_job(job: dict) -> dict:
     t0 = time.perf_counter()
     case = Case(**job["case"])
     if job["kind"] == "bound":
-        from world.sweep import bound_t90, sweep_width
+        from world.sweep import bound_t90, widest_sweep
         from world.world import World
 
         world = World(case_scenario(case))
-        sw = sweep_width(world)
-        b = bound_t90(world, sw.width_m)
+        sw = widest_sweep(world)  # a vessel may change its sonar depth (speculation does)
+        b = {**bound_t90(world, sw.width_m), "sonar_depth_m": sw.sonar_depth_m}
         return {**job, "bound": b, "wall_s": time.perf_counter() - t0}
     variant = Variant(**job["variant"])
     start = int(job.get("start", 0))
