@@ -13,7 +13,6 @@ An ORG holds no world: it sees :class:`world.Stimuli` and returns a :class:`worl
 from __future__ import annotations
 
 import math
-
 from dataclasses import dataclass, field
 
 import numpy as np

@@ -17,6 +17,7 @@ from org_agent.properties import N_PROPS, P, PropertySpace
 __all__ = ["PropertyObject", "StimulusBatch", "MemoryObject"]
 
 _BY_INDEX = tuple(sorted(P))  # P(i) is _BY_INDEX[i]: the members without the enum's lookup
+assert all(int(p) == i for i, p in enumerate(_BY_INDEX)), "P must number its members 0, 1, 2, ..."
 
 
 @dataclass

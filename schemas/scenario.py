@@ -327,7 +327,7 @@ class SpeculationSpec(_Model):
     #: experiments on the sonar depth (the seed's SNR_DEPTH, an internal parameter): an
     #: alternate sails with another of the table's sonar depths. With three kinds and two
     #: alternates the kinds take turns. On: 0.91-0.92 of speculation's t90 without it over
-    #: 51 cases, ahead of the lawnmower in 41 (docs/notes-search.md section 29)
+    #: 51 cases, behind the lawnmower in 10 of them, 16 before (docs/notes-search.md section 29)
     depth_experiments: bool = True
     new_rules: bool = True
     #: experiments that move one condition value of an existing rule (section VII.D)

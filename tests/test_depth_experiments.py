@@ -158,3 +158,48 @@ def test_on_by_default_taking_turns_with_the_other_kinds():
     assert kinds == [["rule", "depth"], ["depth", "param"], ["param", "rule"], ["rule", "depth"]]
     _, w, org = _fig15(depths=False, others=True)
     assert [e.kind for e in make_experiments(org, 10, depth_now=10.0)] == ["param", "rule"]
+
+
+def test_the_depth_asked_for_is_never_drawn_and_the_vessels_comes_from_the_snapshot():
+    sc, w, org = _fig15()
+    org.sonar_depth = 130.0  # asked for, not yet learned as a rule (the vessel still at 10 m)
+    drawn = {e.value for it in range(5, 400, 5) for e in make_experiments(org, it, depth_now=10.0)}
+    assert 130.0 not in drawn and 10.0 in drawn
+    # speculate takes the vessel's depth from its snapshot: at 10 m, 10 m is never tried
+    org.sonar_depth = None
+    seen = []
+
+    def run(jobs):
+        seen.extend(j.experiment for j in jobs if j.experiment.kind == "depth")
+        return [SpecResult(10.0, copy.deepcopy(org.knowledge()), j.experiment) for j in jobs]
+
+    snap = w.snapshot()
+    assert snap.vessels["v0"].sonar_depth_m == 10.0
+    for it in range(5, 200, 5):
+        snap.iteration = it
+        speculate(org, snap, "map", run)
+    assert len(seen) > 10 and 10.0 not in {e.value for e in seen}
+
+
+def test_a_table_of_one_sonar_depth_has_no_depth_to_try():
+    sc = load_scenario("paper-fig15")
+    sc.sonar.sonar_depths_m = [10.0]
+    sc.speculation.param_experiments = sc.speculation.new_rules = False
+    w = World(sc)
+    org = make_org(sc, w, "v0")
+    assert make_experiments(org, 5, depth_now=10.0) == []
+    entry = speculate(org, w.snapshot(), "map", lambda jobs: [])
+    assert entry["skipped"] == "no new experiment"
+
+
+def test_a_depth_at_the_surface_and_a_knowledge_without_the_newer_fields_are_taken():
+    sc, w, org = _fig15()
+    for depth in (0.0, 0.5):
+        k = copy.deepcopy(org.knowledge())
+        k["sonar_depth"] = depth
+        org.adopt(k)
+        assert org.sonar_depth == depth
+    old = copy.deepcopy(org.knowledge())
+    del old["sonar_depth"], old["shared_ids"]  # a state of an older ORG
+    org.adopt(old)
+    assert org.sonar_depth is None and org.shared_ids == []
