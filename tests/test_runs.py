@@ -35,7 +35,7 @@ def test_run_folder_contents_and_plots(tmp_path):
     for f in ("scenario.json", "summary.json", "trajectory.jsonl", "decisions.jsonl", "snapshots.npz",
               "rules.jsonl", "rulebase.json", "speculation.jsonl", "events.jsonl"):
         assert (run / f).exists(), f
-    for png in ("fig8_pnd_maps.png", "fig9_mean_pnd.png", "fig12_clusters.png", "paths.png"):
+    for png in ("fig8_pnd_maps.png", "fig9_mean_pnd.png", "sonar_depth.png", "fig12_clusters.png", "paths.png"):
         assert (run / "plots" / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     for key in ("scenario", "planner", "agents", "sharing", "iterations", "dt_s", "mean_p_initial", "mean_p_final",
                 "mean_p_by_iteration", "t80", "t90", "path_length_m", "mean_abs_turn_deg", "filter_corrections_m",

@@ -93,6 +93,28 @@ def plot_run(run_dir) -> list[Path]:
     fig.savefig(written[-1], dpi=90)
     plt.close(fig)
 
+    # the sonar depth each vessel sailed at (speculation may change it) beside how each
+    # target depth level was cleared: why a vessel went deeper, and what it bought
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True, constrained_layout=True)
+    for vid in summary["vessels"]:
+        rows = [r for r in traj if r["vessel"] == vid]
+        ax1.step([r["iteration"] for r in rows], [r["sonar_depth_m"] for r in rows], where="post", label=vid)
+    ax1.invert_yaxis()
+    ax1.set_ylabel("sonar depth (m)")
+    ax1.legend(fontsize=8, ncol=min(6, len(summary["vessels"])))
+    ax1.set_title(f"{summary['scenario']}: sonar depth, and mean P_ND by target depth")
+    levels = scenario["grid"]["depths_m"]
+    by_level = np.array([snaps[f"p_global_{it}"].reshape(shape).mean(axis=(0, 1)) for it in its])  # (T, nz)
+    for k, d in enumerate(levels):
+        ax2.plot(its, by_level[:, k], "-", label=f"targets at {d:.0f} m")
+    ax2.set_xlabel("iteration")
+    ax2.set_ylabel("mean P_ND of the level")
+    ax2.set_ylim(0, max(0.05, float(by_level.max()) * 1.05))
+    ax2.legend(fontsize=7, ncol=2 if len(levels) <= 8 else 3)
+    written.append(run / "plots" / "sonar_depth.png")
+    fig.savefig(written[-1], dpi=90)
+    plt.close(fig)
+
     rules = [json.loads(line) for line in (run / "rules.jsonl").read_text().splitlines() if line]
     vids = summary["vessels"]
     fig, axes = plt.subplots(len(vids), 1, figsize=(8, 2.6 * len(vids) + 0.8), squeeze=False, constrained_layout=True)
