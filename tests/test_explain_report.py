@@ -100,6 +100,9 @@ def test_explain_iteration_reports_the_winners_and_the_firing_strengths(org_run)
     assert f"max {max(col):.3g}" in text
     assert text.count("rules firing:") == len(d["winners"])
     assert f"{d['stimuli'][0]['edge'] / 1000:.1f} km from the edge" in text
+    traj = [json.loads(l) for l in (org_run / "trajectory.jsonl").read_text().splitlines()]
+    depth = next(r for r in traj if r["iteration"] == 3 and r["vessel"] == "v0")["sonar_depth_m"]
+    assert f"sonar at {depth:.0f} m" in text.splitlines()[0]
 
 
 def test_explain_cli(org_run, capsys):
@@ -124,3 +127,17 @@ def test_report_is_one_self_contained_page(org_run, capsys):
         assert bad not in page
     assert INSTINCT3_WORDS in page
     assert "t90" in page and "mean_p_final" in page
+
+
+def test_a_decision_that_changes_the_sonar_depth_says_so(org_run):
+    from services.runs.explain import explain_decision
+
+    d = next(json.loads(l) for l in (org_run / "decisions.jsonl").read_text().splitlines()
+             if json.loads(l)["iteration"] == 3)
+    traj = {r["iteration"]: r for r in map(json.loads, (org_run / "trajectory.jsonl").read_text().splitlines())}
+    before = {**traj[3], "position": [7440.0, 2680.0, 0.0], "heading_deg": 111.0, "sonar_depth_m": 10.0}
+    ctx = RuleContext({})
+    head = explain_decision(d, ctx, {}, before=before, after={**traj[4], "sonar_depth_m": 90.0})[0]
+    assert head.startswith("iteration 3, vessel v0 at (7.44 km, 2.68 km) heading 111 deg, sonar at 10 m (to 90 m):")
+    same = explain_decision(d, ctx, {}, before=before, after={**traj[4], "sonar_depth_m": 10.0})[0]
+    assert "sonar at 10 m:" in same and "(to" not in same

@@ -299,6 +299,10 @@ def explain_decision(d: dict, ctx: RuleContext, rules_at: dict[int, dict], final
     if before is not None:
         p = before["position"]
         where = f" at ({p[0] / 1000:.2f} km, {p[1] / 1000:.2f} km) heading {before['heading_deg']:.0f} deg"
+        if before.get("sonar_depth_m") is not None:
+            where += f", sonar at {before['sonar_depth_m']:.0f} m"
+        if after is not None and after.get("sonar_depth_m") not in (None, before.get("sonar_depth_m")):
+            where += f" (to {after['sonar_depth_m']:.0f} m)"
     out = [f"iteration {iteration}, vessel {vid}{where}: {d.get('n_sensed', '?')} stimuli sensed, "
            f"{d.get('n_reacting', '?')} reacting, attention width {d.get('attention', '?')}"]
     ids = d.get("rules", [])
