@@ -13,7 +13,13 @@ with the ``world`` library. An alternate differs by one experiment:
 - ``rule``: a new random rule for external stimuli, two random condition properties of
   a virtual target with random values in range and a random DIST' effect in [-1, 1],
   kept only if REACT does not already know it (its best membership to the rules is
-  below the expansion threshold, i.e. LEARN would make it a cluster of its own).
+  below the expansion threshold, i.e. LEARN would make it a cluster of its own);
+- ``depth``: another of the SE table's sonar depths (SNR_DEPTH, the state object's
+  other internal parameter, which the seed's NextState clamps and snaps to a tabulated
+  depth), never the vessel's and never one REACT knows; adopted, the ORG asks for it in
+  its moves and learns the internal rule condition = the depth, effect PROB' = SMALL_NEG,
+  as for a parameter. Which depth clears most depends on where in depth the P_ND is
+  left, and that changes during a run (docs/notes-search.md section 29).
 
 Score = the total P_ND reduction over the N steps on the map the vessel senses, new
 cells included. An alternate is adopted only when it beats the unchanged ORG by a real
@@ -21,8 +27,8 @@ margin, ``score > base (1 + margin) + margin_abs`` (docs/notes-search.md: below 
 percent the difference is noise of the horizon, and adopting on it made the ORG drift;
 below three cells' worth of P_ND it is noise of a vessel in searched water, section 26);
 then the ORG takes its knowledge and parameters (never its position: speculation does
-not move the real vessel) and, for a parameter experiment, LEARNs the internal rule
-condition = the value, effect PROB' = SMALL_NEG.
+not move the real vessel) and, for a parameter or depth experiment, LEARNs the internal
+rule condition = the value, effect PROB' = SMALL_NEG.
 
 The horizon N defaults to the steps it takes to sail one sensor range,
 max(ceil(cell / step), ceil(T_physical / step)): the seed's ceil(cell / step) (3 steps at
