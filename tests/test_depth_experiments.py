@@ -122,7 +122,7 @@ def test_within_the_margin_the_depth_stays():
     sc, w, org = _fig15()
 
     def run(jobs):  # the depth alternate at 14.9, the bar 10 x 1.2 + 3 = 15
-        return [SpecResult(11.9 + 3.0 if j.experiment.kind == "depth" else 10.0, copy.deepcopy(org.knowledge()),
+        return [SpecResult(14.9 if j.experiment.kind == "depth" else 10.0, copy.deepcopy(org.knowledge()),
                            j.experiment) for j in jobs]
 
     entry = speculate(org, w.snapshot(), "map", run)
@@ -160,7 +160,7 @@ def test_on_by_default_taking_turns_with_the_other_kinds():
     assert [e.kind for e in make_experiments(org, 10, depth_now=10.0)] == ["param", "rule"]
 
 
-def test_the_depth_asked_for_is_never_drawn_and_the_vessels_comes_from_the_snapshot():
+def test_neither_the_depth_asked_for_nor_the_vessels_in_its_snapshot_is_drawn():
     sc, w, org = _fig15()
     org.sonar_depth = 130.0  # asked for, not yet learned as a rule (the vessel still at 10 m)
     drawn = {e.value for it in range(5, 400, 5) for e in make_experiments(org, it, depth_now=10.0)}
