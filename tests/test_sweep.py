@@ -160,3 +160,16 @@ def test_the_baselines_sail_at_the_widest_depth_when_asked():
         LawnmowerPlanner(sonar_depth_m="deepest").reset(w)
     # the world takes the depth at the next step
     assert w.step({"v0": deep.decide("v0", stim, w)})["v0"].sonar_depth_m == 50.0
+
+
+def test_sonar_depths_with_the_same_se_share_a_class():
+    t = _flat_table(0.0)
+    se = np.concatenate([t.se, t.se[:, :, :1]], axis=2)  # a third sonar depth, the same as the first
+    se[:, :, 1] = 5.0
+    three = SETable(t.platform_x, t.platform_y, np.array([10.0, 50.0, 90.0]), t.azimuths_deg, t.ranges, t.depths,
+                    se, "test")
+    assert three.sonar_depth_class.tolist() == [0, 1, 0]
+    se2 = se.copy()
+    se2[1, 1, 2, 3, 29, 12] += 1e-9  # one value in one corner differs: another sonar
+    assert SETable(t.platform_x, t.platform_y, three.sonar_depths, t.azimuths_deg, t.ranges, t.depths, se2,
+                   "test").sonar_depth_class.tolist() == [0, 1, 2]

@@ -195,11 +195,8 @@ def prior_area_90(world, fraction: float = 0.9) -> float:
 def distinct_sonar_depths(table) -> list[float]:
     """The table's sonar depths, each kept only if its SE differs from every depth kept
     before it (equal SE: the same sonar for every target, so the same W)."""
-    kept: list[int] = []
-    for k in range(len(table.sonar_depths)):
-        if not any(np.array_equal(table.se[:, :, k], table.se[:, :, j]) for j in kept):
-            kept.append(k)
-    return [float(table.sonar_depths[k]) for k in kept]
+    cls = table.sonar_depth_class
+    return [float(table.sonar_depths[k]) for k in range(len(cls)) if cls[k] == k]
 
 
 def widest_sweep(world, **kw) -> SweepWidth:

@@ -82,6 +82,20 @@ class SETable:
     def se_max(self) -> float:
         return float(self.se.max())
 
+    @cached_property
+    def sonar_depth_class(self) -> np.ndarray:
+        """(nsd,) for each sonar depth the index of the first one whose SE equals it
+        everywhere: the same sonar for every target, so no planner can tell them apart
+        (computed once per table, a pass over it)."""
+        out = np.arange(len(self.sonar_depths))
+        for k in range(len(out)):
+            for j in range(k):
+                if out[j] == j and np.array_equal(self.se[:, :, k], self.se[:, :, j]):
+                    out[k] = j
+                    break
+        out.setflags(write=False)
+        return out
+
     def nearest(self, axis: np.ndarray, value) -> np.ndarray:
         axis = np.asarray(axis)
         return np.abs(np.asarray(value, dtype=float)[..., None] - axis).argmin(axis=-1)
