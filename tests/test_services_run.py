@@ -37,6 +37,10 @@ def test_launcher_run_matches_the_local_run(tmp_path, agents, sharing):
         assert (tmp_path / "zenoh" / f).read_text() == (tmp_path / "local" / f).read_text(), f
     if sharing == "map+rules":  # the world relayed rules, and they were learned
         assert '"origin":"shared"' in (tmp_path / "zenoh" / "rules.jsonl").read_text()
+    # a sonar depth adopted from a worker's alternate reached the vessel, over Zenoh as locally
+    rows = [json.loads(x) for x in (tmp_path / "zenoh" / "trajectory.jsonl").read_text().splitlines()]
+    start = rows[0]["sonar_depth_m"]  # iteration 1: the first speculation is at 5
+    assert any(r["sonar_depth_m"] != start for r in rows)
 
 
 def test_shared_goals_over_zenoh_match_the_local_run(tmp_path):
