@@ -181,6 +181,11 @@ def test_bench_runs_every_planner_on_the_same_world(tmp_path, capsys):
     assert set(out["planners"]) == {"org", "lawnmower", "hedac", "greedy"}
     assert set(out["ratios"]) == {"org/lawnmower", "org/hedac", "org/greedy", "org/bound"}
     assert out["bound"]["sweep_width_m"] > 0 and out["bound"]["t90"] >= 1
+    # the bound at the widest sonar depth: at least the W the lawnmower spaces its lanes by
+    # (the vessels' own depth), and the depth is one of the table's
+    lm_w = out["planners"]["lawnmower"]["planner_params"]["sweep_width_m"]
+    assert out["bound"]["sweep_width_m"] >= lm_w - 1e-6
+    assert out["bound"]["sonar_depth_m"] in sc.sonar.sonar_depths_m
     for name, s in out["planners"].items():
         assert s["planner"] == name and s["agents"] == 2 and s["seed"] == 3 and s["iterations"] == 30
         assert s["mean_p_initial"] == out["planners"]["org"]["mean_p_initial"]
