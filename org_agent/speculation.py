@@ -105,18 +105,22 @@ def _random_rule(space: PropertySpace, rng: np.random.Generator) -> MemoryObject
 PARAM_TYPE = INTERNAL | REACTIVE
 
 
-def param_known(org, value: float) -> bool:
-    """Whether REACT knows NUM_OBJECTS = ``value`` (Speculation.m's "tried before")."""
-    cond = PropertyObject(PARAM_TYPE).set(P.NUM_OBJECTS, float(value))
+def _known(org, prop: P, value: float) -> bool:
+    """Whether REACT knows the internal parameter ``prop`` = ``value`` (Speculation.m's
+    "tried before": a membership indicator of at least the row's expansion threshold)."""
+    cond = PropertyObject(PARAM_TYPE).set(prop, float(value))
     ind = org.core.react(cond.as_batch()).indicator
     return bool(ind.size) and float(ind[0]) >= org.core.rows["rt"].t_e
+
+
+def param_known(org, value: float) -> bool:
+    """Whether REACT knows NUM_OBJECTS = ``value``."""
+    return _known(org, P.NUM_OBJECTS, value)
 
 
 def depth_known(org, depth: float) -> bool:
     """Whether REACT knows SNR_DEPTH = ``depth`` (a sonar depth that won before)."""
-    cond = PropertyObject(PARAM_TYPE).set(P.SNR_DEPTH, float(depth))
-    ind = org.core.react(cond.as_batch()).indicator
-    return bool(ind.size) and float(ind[0]) >= org.core.rows["rt"].t_e
+    return _known(org, P.SNR_DEPTH, depth)
 
 
 def make_experiments(org, iteration: int, tries: int = 8, depth_now: float | None = None) -> list[Experiment]:

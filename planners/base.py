@@ -38,6 +38,12 @@ def sonar_choice(world, sonar_depth_m):
 
 class Planner(ABC):
     name: str = "planner"
+    #: the sonar depth the planner sails at (:func:`sonar_choice`); None: each vessel's own
+    depth: float | None = None
+
+    def sonar_depth(self, st) -> float:
+        """The sonar depth to ask for from vessel state ``st``."""
+        return st.sonar_depth_m if self.depth is None else self.depth
 
     def reset(self, world) -> None:
         """Called once after ``world.reset``, before the first iteration."""

@@ -122,7 +122,6 @@ class HedacPlanner(Planner):
                  own_ping: bool = False, sonar_depth_m: float | str | None = None):
         """``sonar_depth_m``: see :func:`planners.base.sonar_choice` (None: the vessels' own)."""
         self.sonar_depth_m = sonar_depth_m
-        self.depth: float | None = None
         self.footprint_factor = float(footprint_factor)
         self.own_ping = bool(own_ping)
         self.footprint_m = 0.0
@@ -178,7 +177,7 @@ class HedacPlanner(Planner):
     def _decide(self, vid: str, world, p_map: np.ndarray) -> Move:
         st = world.vessels[vid]
         if self.own_ping:
-            ahead = filter_move(st, Move(st.velocity[:2], self._depth(st)), world.step_m, world.inertia,
+            ahead = filter_move(st, Move(st.velocity[:2], self.sonar_depth(st)), world.step_m, world.inertia,
                                 world.grid.size, world.table.sonar_depths)
             idx, pd = world.ping_pd(ahead)
             p_map = p_map.copy()
@@ -193,10 +192,7 @@ class HedacPlanner(Planner):
             u = np.array([math.cos(h), math.sin(h)])
         self.last[vid] = {"iteration": world.iteration, "gradient": grad, "heading_deg": math.degrees(math.atan2(u[1], u[0]))}
         r = inertia_request(u, st.velocity[:2], world.step_m, world.inertia) if self.compensate else u
-        return Move(velocity=(float(r[0] * world.step_m), float(r[1] * world.step_m)), sonar_depth_m=self._depth(st))
-
-    def _depth(self, st) -> float:
-        return st.sonar_depth_m if self.depth is None else self.depth
+        return Move(velocity=(float(r[0] * world.step_m), float(r[1] * world.step_m)), sonar_depth_m=self.sonar_depth(st))
 
     def decide(self, vid: str, stim, world) -> Move:
         return self._decide(vid, world, world.view(vid))

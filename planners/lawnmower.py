@@ -111,7 +111,6 @@ class LawnmowerPlanner(Planner):
         """``sonar_depth_m``: see :func:`planners.base.sonar_choice` (None: the vessels' own)."""
         self.sweep_width_m = sweep_width_m
         self.sonar_depth_m = sonar_depth_m
-        self.depth: float | None = None
         self.lookahead_steps = float(lookahead_steps)
         self.compensate = compensate_inertia
         self.plan: dict | None = None
@@ -176,8 +175,7 @@ class LawnmowerPlanner(Planner):
         n = float(np.hypot(*u))
         u = u / n if n > 0 else np.array([math.cos(math.radians(st.heading_deg)), math.sin(math.radians(st.heading_deg))])
         r = inertia_request(u, st.velocity[:2], world.step_m, world.inertia) if self.compensate else u
-        depth = st.sonar_depth_m if self.depth is None else self.depth
-        return Move(velocity=(float(r[0] * world.step_m), float(r[1] * world.step_m)), sonar_depth_m=depth)
+        return Move(velocity=(float(r[0] * world.step_m), float(r[1] * world.step_m)), sonar_depth_m=self.sonar_depth(st))
 
     def params(self) -> dict:
         p = self.plan or {}
