@@ -242,3 +242,14 @@ def test_lookup_many_is_each_platform_s_lookup(contiguous):
     got = table.lookup_many(*args, cb, cd, cdepth, repeat=3)
     want = table.lookup_many(*args, np.repeat(cb, 3), np.repeat(cd, 3), cdepth)
     assert got.shape == (3 * sum(runs),) and got.tobytes() == want.tobytes()
+    # water columns: the bins found once, then any subset of the columns gathered at a
+    # column's target depths gives each platform's own lookup of those targets
+    levels = np.array([4, 0, 2])
+    flat, w1, w = table.column_bins(*args[:3], runs, cb, cd)
+    assert flat.shape == w1.shape == w.shape == (sum(runs),)
+    keep = rng.random(sum(runs)) < 0.6
+    got = table.gather_columns(flat[keep], w1[keep], w[keep], levels)
+    platform_of = np.repeat(np.arange(len(platforms)), runs)[keep]
+    want = np.array([table.lookup(*platforms[k], np.full(3, b), np.full(3, r), levels)
+                     for k, b, r in zip(platform_of, cb[keep], cd[keep])]).reshape(-1, 3)
+    assert got.shape == (int(keep.sum()), 3) and got.tobytes() == want.tobytes()

@@ -354,3 +354,39 @@ def test_a_world_without_measures_steps_and_senses_as_one_with_them():
     assert fresh.miss is None and fresh.pings is None
     fresh.step({"v0": Move((300.0, 200.0), 10.0)})
     _same(fresh.p_global, src.p_global)
+
+
+def test_a_step_gathers_se_only_where_it_pings_and_the_first_sense_the_rest_for_the_fleet():
+    """Issue 11: the step's SE follows the pings, not T_virtual. The step gathers SE from
+    the table for the columns each vessel pings (d < T_physical, counted here over the
+    whole grid), one gather for the fleet; the first sense after it gathers once for
+    every column within T_virtual of every vessel; later senses gather nothing; and
+    every sense and the map hold the whole-grid references' values. (Without claims,
+    whose predicted pings have lookups of their own.)"""
+    sc = _scenario((60000.0, 50000.0), vessels=[((15000.0, 15000.0), 30.0), ((30000.0, 25000.0), 120.0),
+                                                  ((45000.0, 35000.0), 250.0)], sharing_claims=False)
+    w = World(sc)
+    for vid in w.vessel_ids:
+        w.sense(vid)
+    p0 = w.p_global.copy()
+    calls = []
+    real = w.table.gather_columns
+
+    def spy(flat, *a, **k):
+        calls.append(flat.size)
+        return real(flat, *a, **k)
+
+    w.table.gather_columns = spy
+    w.step({"v0": Move((300.0, 200.0), 10.0), "v2": Move((-300.0, 100.0), 10.0)})
+    nz = w.grid.nz
+    ping = sum(ref_ping_pd(w, w.vessels[v])[0].size for v in w.vessel_ids) // nz
+    sensed = sum(ref_geometry(w, w.vessels[v], w.t_virtual, True)[0].size for v in w.vessel_ids) // nz
+    assert calls == [ping]
+    want = p0.copy()
+    for vid in w.vessel_ids:  # the pings in id order
+        idx, pd = ref_ping_pd(w, w.vessels[vid])
+        want[idx] = bayes_no_detection(want[idx], pd, w.pfa)
+    _same(w.p_global, want)
+    for vid in ("v1", "v0", "v2", "v1"):
+        _check_sense(w, vid)
+    assert calls == [ping, sensed]

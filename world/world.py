@@ -157,11 +157,14 @@ def default_starts(scenario: Scenario) -> list[tuple[tuple[float, float, float],
 class _Near:
     """What :meth:`World._near_of` keeps for one vessel state."""
 
-    __slots__ = ("state", "idx", "dist", "bearing", "dtheta", "se")
+    __slots__ = ("state", "idx", "dist", "bearing", "dtheta", "se", "bins", "reach", "se_ping")
 
     def __init__(self, state, idx, dist, bearing, dtheta):
         self.state, self.idx, self.dist, self.bearing, self.dtheta = state, idx, dist, bearing, dtheta
-        self.se = None
+        self.se = None  # SE over every cell, once a sense asked for it
+        # set by a step pinging from the state: each column's table bins and directional
+        # gain, which columns the ping reaches (d < T_physical), and SE over their cells
+        self.bins = self.reach = self.se_ping = None
 
 
 #: grid -> its cells' centres (n, 3), read-only: the same numbers for every world of that
@@ -208,6 +211,7 @@ class World:
         self.positions = _cell_positions(self.grid)  # read-only, shared
         self._xc, self._yc, self._iz = self.grid.xc, self.grid.yc, np.arange(self.grid.nz)
         self.rxss = self.grid.false_target_mask(scenario.grid)
+        self._any_rxss = bool(self.rxss.any())
         # the table's depth row of every cell: the same for every column, so found per
         # level and repeated (not a cells x table-depths array of distances)
         nz = self.grid.nz
@@ -458,24 +462,43 @@ class World:
         return base + np.repeat(directional_gain(dtheta[::nz], self.gain_table), nz)
 
     def _prepare_pings(self, order) -> None:
-        """The SE over the cells within T_virtual of each vessel's state, for every vessel
-        of ``order`` whose state has none yet, in one vectorised lookup (:meth:`_se_many`):
-        the ping takes its cells within T_physical from it and the next sense reads the
-        rest (:meth:`_near_of`), the values one vessel's :meth:`_se` gives."""
-        todo = [n for n in (self._near_of(v, self.vessels[v]) for v in order) if n.se is None]
+        """SE where the vessels of ``order`` ping (the cells within T_physical of each
+        state that has none yet), in one gather for all of them: the values one vessel's
+        :meth:`_se` gives. The table's platform and bins and the directional gain of every
+        column within T_virtual are found here, once per column, so the first sense
+        gathers the rest (:meth:`_near_se`) without finding them again."""
+        todo = [n for n in (self._near_of(v, self.vessels[v]) for v in order) if n.se is None and n.se_ping is None]
         if not todo:
             return
-        counts = [n.idx.size for n in todo]
-        fields = ("bearing", "dist", "dtheta", "idx")
-        # one vessel (a speculation alternate): its arrays as they are, not concatenated copies
-        cells = [getattr(todo[0], a) for a in fields] if len(todo) == 1 else \
-            [np.concatenate([getattr(n, a) for n in todo]) for a in fields]
-        se = self._se_many([n.state for n in todo], counts, *cells)
-        se.setflags(write=False)
+        nz = self.grid.nz
+        # one state (a speculation alternate): its arrays as they are, not concatenated copies
+        cols = [(n.bearing[::nz], n.dist[::nz], n.dtheta[::nz]) for n in todo]
+        b, d, dt = cols[0] if len(cols) == 1 else [np.concatenate(c) for c in zip(*cols)]
+        flat, w1, w = self.table.column_bins([n.state.position[0] for n in todo], [n.state.position[1] for n in todo],
+                                             [n.state.sonar_depth_m for n in todo], [c[0].size for c in cols], b, d)
+        gain = directional_gain(dt, self.gain_table)
         s = 0
-        for n, c in zip(todo, counts):
-            n.se = se[s:s + c]
-            s += c
+        for n, (bn, dn, _) in zip(todo, cols):
+            e = s + bn.size
+            n.bins = (flat[s:e], w1[s:e], w[s:e], gain[s:e])
+            n.reach = dn < self.t_physical  # per column: the distance is the column's
+            s = e
+        for n, se in zip(todo, self._gather(todo, [n.reach for n in todo])):
+            n.se_ping = se.reshape(-1)
+
+    def _gather(self, nears, masks=None) -> list:
+        """SE (columns, depths) over the columns of each of ``nears`` (where its mask of
+        ``masks``, one per column, is true), from its kept bins, in one gather for all."""
+        parts = [n.bins for n in nears] if masks is None else [[a[m] for a in n.bins] for n, m in zip(nears, masks)]
+        if len(parts) == 1:
+            flat, w1, w, gain = parts[0]
+        else:
+            flat, w1, w, gain = [np.concatenate(c) for c in zip(*parts)]
+        se = self.table.gather_columns(flat, w1, w, self.depth_idx[:self.grid.nz])
+        se += gain[:, None]
+        if len(nears) == 1:
+            return [se]
+        return np.split(se, np.cumsum([p[0].size for p in parts])[:-1])
 
     def _near_of(self, vid: str, st: VesselState) -> "_Near":
         """The cells within T_virtual of state ``st`` of vessel ``vid`` (inclusive,
@@ -496,13 +519,27 @@ class World:
         return near
 
     def _near_se(self, near: "_Near") -> np.ndarray:
-        """SE over the cells of ``near``: the step's lookup for the whole fleet
-        (:meth:`_prepare_pings`), else computed here (a state no step made: the start, a
-        restore) and kept."""
-        if near.se is None:
+        """SE over the cells of ``near``, computed at its first sense and kept. For a
+        state a step pinged from, the cells it pinged have theirs from the step
+        (:meth:`_prepare_pings`), and the rest is gathered then for every state the step
+        pinged from that no sense has read yet, in one gather; for a state no step made
+        (the start, a restore) it is computed here alone."""
+        if near.se is not None:
+            return near.se
+        if near.se_ping is None:
             se = self._se(near.state, near.bearing, near.dist, near.dtheta, near.idx)
             se.setflags(write=False)
             near.se = se
+            return se
+        todo = [n for n in self._near.values() if n.se is None and n.se_ping is not None]
+        if near not in todo:  # a state no longer the vessel's own (an old reference)
+            todo.append(near)
+        # every column from its bins: the ping's cells again (the same values) rather
+        # than a gather by mask and an assembly, which cost more than they save
+        for n, se in zip(todo, self._gather(todo)):
+            n.se = se.reshape(-1)  # (column, depth): the cells' order
+            n.se.setflags(write=False)
+            n.se_ping = n.bins = None
         return near.se
 
     def _columns(self, p, radius: float, inclusive: bool):
@@ -552,14 +589,20 @@ class World:
         :meth:`ping_pd`'s cells and Pd bit for bit, with the SE the next sense reads
         (:meth:`_near_se`)."""
         near = self._near_of(vid, self.vessels[vid])
+        if near.se is None and near.se_ping is None:
+            self._prepare_pings([vid])
+        if near.se_ping is not None:
+            idx = near.idx.reshape(-1, self.grid.nz)[near.reach].reshape(-1)
+            return idx, self._pd(near.se_ping.reshape(-1), idx)
         reach = near.dist < self.t_physical
         idx = near.idx[reach]
-        return idx, self._pd(self._near_se(near)[reach], idx)
+        return idx, self._pd(near.se[reach], idx)
 
     def _pd(self, se: np.ndarray, idx: np.ndarray) -> np.ndarray:
         """Pd of the cells ``idx`` at SE ``se``; false targets have Pd 0."""
         pd = self.pd_model(se)
-        pd[self.rxss[idx]] = 0.0
+        if self._any_rxss:
+            pd[self.rxss.take(idx)] = 0.0
         return pd
 
     def _ping(self, vid: str) -> None:

@@ -147,6 +147,38 @@ class SETable:
         se = self.se.reshape(-1)
         return se[flat] * (1.0 - w) + se[flat + nd] * w
 
+    def column_bins(self, x, y, sonar_depth_m, counts, bearing_math_deg, range_m):
+        """What a lookup finds before it gathers, for water columns: (flat index into the
+        table of the lower range bin at target depth index 0, 1 - w, w the upper bin's
+        weight) of each column, platform k (at x[k], y[k], sonar_depth_m[k]) for the next
+        ``counts[k]`` columns (bearing, range). Found once, so that any subset of the
+        columns can be gathered later (:meth:`gather_columns`)."""
+        ix = self.nearest(self.platform_x, np.asarray(x, dtype=float))
+        iy = self.nearest(self.platform_y, np.asarray(y, dtype=float))
+        isd = self.nearest(self.sonar_depths, np.asarray(sonar_depth_m, dtype=float))
+        ia = self.azimuth_index(bearing_math_deg)
+        i0, w = self._range_bins(range_m)
+        _, ny, nsd, naz, nr, nd = self.se.shape
+        platform = ((ix * ny + iy) * nsd + isd) * (naz * nr * nd)
+        flat = (ia * nr + i0) * nd + (platform[0] if len(counts) == 1 else np.repeat(platform, counts))
+        return flat, 1.0 - w, w
+
+    def gather_columns(self, flat, w1, w, depth_idx) -> np.ndarray:
+        """(n, len(depth_idx)) SE of n water columns at the target depth indices
+        ``depth_idx``, from their :meth:`column_bins`: element by element the operations
+        and numbers of :meth:`lookup` and :meth:`lookup_many`, so the same values."""
+        _, ny, nsd, naz, nr, nd = self.se.shape
+        depth_idx = np.asarray(depth_idx)
+        if not self.se.flags.c_contiguous:  # no flat view: the same entries by their indices
+            block, off = np.divmod(flat, naz * nr * nd)
+            ix, iy, isd = np.unravel_index(block, (self.se.shape[0], ny, nsd))
+            ia, i0 = np.divmod(off // nd, nr)
+            at = (ix[:, None], iy[:, None], isd[:, None], ia[:, None])
+            return self.se[(*at, i0[:, None], depth_idx)] * w1[:, None] + self.se[(*at, i0[:, None] + 1, depth_idx)] * w[:, None]
+        f = flat[:, None] + depth_idx
+        se = self.se.reshape(-1)
+        return se.take(f) * w1[:, None] + se.take(f + nd) * w[:, None]
+
     def lookup(self, x: float, y: float, sonar_depth_m: float, bearing_math_deg, range_m,
                depth_idx) -> np.ndarray:
         """SE for targets at (bearing, horizontal range, depth index) from a platform at (x, y)."""
