@@ -155,16 +155,43 @@ def default_starts(scenario: Scenario) -> list[tuple[tuple[float, float, float],
 
 
 class _Near:
-    """What :meth:`World._near_of` keeps for one vessel state."""
+    """What :meth:`World._near_of` keeps for one vessel state: its water columns within
+    T_virtual (ascending) and each column's distance, bearing and dTHETA. Its cells (the
+    columns' depths in order: ascending flat indices) and each cell's distance, bearing
+    and dTHETA (its column's) are made at the first read, read-only."""
 
-    __slots__ = ("state", "idx", "dist", "bearing", "dtheta", "se", "bins", "reach", "se_ping")
+    __slots__ = ("state", "cols", "iz", "col_dist", "col_bearing", "col_dtheta", "_idx", "_cells", "se", "bins",
+                 "reach", "se_ping")
 
-    def __init__(self, state, idx, dist, bearing, dtheta):
-        self.state, self.idx, self.dist, self.bearing, self.dtheta = state, idx, dist, bearing, dtheta
+    def __init__(self, state, cols, iz, col_dist, col_bearing, col_dtheta):
+        self.state, self.cols, self.iz = state, cols, iz
+        self.col_dist, self.col_bearing, self.col_dtheta = col_dist, col_bearing, col_dtheta
+        self._idx = self._cells = None
         self.se = None  # SE over every cell, once a sense asked for it
         # set by a step pinging from the state: each column's table bins and directional
         # gain, which columns the ping reaches (d < T_physical), and SE over their cells
         self.bins = self.reach = self.se_ping = None
+
+    @property
+    def idx(self) -> np.ndarray:
+        if self._idx is None:
+            self._idx = _column_cells(self.cols, self.iz)
+            self._idx.setflags(write=False)
+        return self._idx
+
+    def cells(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(distance, bearing, dTHETA) of every cell."""
+        if self._cells is None:
+            self._cells = tuple(np.repeat(a, self.iz.size) for a in (self.col_dist, self.col_bearing, self.col_dtheta))
+            for a in self._cells:
+                a.setflags(write=False)
+        return self._cells
+
+
+def _column_cells(cols: np.ndarray, iz: np.ndarray) -> np.ndarray:
+    """Flat cell indices of the columns ``cols`` (ascending) at every depth ``iz`` (the
+    grid's levels, 0 .. nz - 1): ascending."""
+    return (cols[:, None] * iz.size + iz[None, :]).ravel()
 
 
 #: grid -> its cells' centres (n, 3), read-only: the same numbers for every world of that
@@ -273,7 +300,7 @@ class World:
     def sense(self, vid: str) -> Stimuli:
         st = self.vessels[vid]
         near = self._near_of(vid, st)
-        idx, dist, bearing, dtheta, se = near.idx, near.dist, near.bearing, near.dtheta, self._near_se(near)
+        (dist, bearing, dtheta), idx, se = near.cells(), near.idx, self._near_se(near)
         # other vessels: with a shared map the fleet's positions are shared too and sensed
         # like any internal representation, within T_virtual; with sharing none a vessel
         # knows only what its own sensor reaches, those within T_physical (Table 3)
@@ -472,7 +499,7 @@ class World:
             return
         nz = self.grid.nz
         # one state (a speculation alternate): its arrays as they are, not concatenated copies
-        cols = [(n.bearing[::nz], n.dist[::nz], n.dtheta[::nz]) for n in todo]
+        cols = [(n.col_bearing, n.col_dist, n.col_dtheta) for n in todo]
         b, d, dt = cols[0] if len(cols) == 1 else [np.concatenate(c) for c in zip(*cols)]
         flat, w1, w = self.table.column_bins([n.state.position[0] for n in todo], [n.state.position[1] for n in todo],
                                              [n.state.sonar_depth_m for n in todo], [c[0].size for c in cols], b, d)
@@ -512,10 +539,10 @@ class World:
         hit = self._near.get(vid)
         if hit is not None and hit.state is st:
             return hit
-        idx, dist, bearing, dtheta = self._geometry(st, self.t_virtual, inclusive=True)
-        for a in (idx, dist, bearing, dtheta):
+        cols, d, bearing, dtheta = self._column_geometry(st, self.t_virtual, inclusive=True)
+        for a in (cols, d, bearing, dtheta):
             a.setflags(write=False)
-        near = self._near[vid] = _Near(st, idx, dist, bearing, dtheta)
+        near = self._near[vid] = _Near(st, cols, self._iz, d, bearing, dtheta)
         return near
 
     def _near_se(self, near: "_Near") -> np.ndarray:
@@ -527,7 +554,8 @@ class World:
         if near.se is not None:
             return near.se
         if near.se_ping is None:
-            se = self._se(near.state, near.bearing, near.dist, near.dtheta, near.idx)
+            dist, bearing, dtheta = near.cells()
+            se = self._se(near.state, bearing, dist, dtheta, near.idx)
             se.setflags(write=False)
             near.se = se
             return se
@@ -565,17 +593,22 @@ class World:
 
     def _cells(self, cols: np.ndarray) -> np.ndarray:
         """Flat cell indices of the columns ``cols`` (ascending) at every depth: ascending."""
-        nz = self.grid.nz
-        return (cols[:, None] * nz + self._iz[None, :]).ravel()
+        return _column_cells(cols, self._iz)
 
     def _geometry(self, st: VesselState, radius: float, inclusive: bool):
         """(cells within ``radius`` of the vessel, their distance, bearing, dTHETA), the
         cells in ascending flat index; computed per column and repeated over depth."""
-        cols, rx, ry, d = self._columns(st.position, radius, inclusive)
+        cols, d, bearing, dtheta = self._column_geometry(st, radius, inclusive)
         nz = self.grid.nz
+        return self._cells(cols), np.repeat(d, nz), np.repeat(bearing, nz), np.repeat(dtheta, nz)
+
+    def _column_geometry(self, st: VesselState, radius: float, inclusive: bool):
+        """(the columns within ``radius`` of the vessel, ascending, their distance,
+        bearing and dTHETA)."""
+        cols, rx, ry, d = self._columns(st.position, radius, inclusive)
         bearing = np.degrees(np.arctan2(ry, rx))
         dtheta = np.abs(np.mod(bearing - st.heading_deg + 180.0, 360.0) - 180.0)
-        return self._cells(cols), np.repeat(d, nz), np.repeat(bearing, nz), np.repeat(dtheta, nz)
+        return cols, d, bearing, dtheta
 
     def ping_pd(self, st: VesselState) -> tuple[np.ndarray, np.ndarray]:
         """(cells a ping from state ``st`` reaches (d < T_physical), their Pd); false
@@ -592,9 +625,9 @@ class World:
         if near.se is None and near.se_ping is None:
             self._prepare_pings([vid])
         if near.se_ping is not None:
-            idx = near.idx.reshape(-1, self.grid.nz)[near.reach].reshape(-1)
+            idx = self._cells(near.cols[near.reach])
             return idx, self._pd(near.se_ping.reshape(-1), idx)
-        reach = near.dist < self.t_physical
+        reach = near.cells()[0] < self.t_physical
         idx = near.idx[reach]
         return idx, self._pd(near.se[reach], idx)
 
@@ -627,4 +660,5 @@ class World:
         if not self.measures:
             return
         for vid in self.active:
-            self.sensed[self._near_of(vid, self.vessels[vid]).idx] = True
+            # whole columns: the rows of the (column, depth) view
+            self.sensed.reshape(-1, self.grid.nz)[self._near_of(vid, self.vessels[vid]).cols] = True
