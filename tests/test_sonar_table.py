@@ -205,11 +205,13 @@ def test_the_analytic_table_built_slice_by_slice_holds_the_equations_everywhere(
 
 
 @pytest.mark.parametrize("contiguous", [True, False])
-def test_lookup_many_is_each_platform_s_lookup(contiguous):
-    """Several platforms' lookups in one go give, element by element, the values of each
-    platform's own lookup: over a table whose every entry differs, targets at arbitrary
-    bearings, ranges (also beyond the table's, clipped) and depths; also when the SE array
-    has no flat view (a transposed copy read back)."""
+def test_column_gather_is_each_platform_s_lookup(contiguous):
+    """Several platforms' water columns in one go: the bins found once per column
+    (``column_bins``), then any subset of the columns gathered at the target depths
+    (``gather_columns``) gives, element by element, each platform's own lookup of those
+    targets. Over a table whose every entry differs, columns at arbitrary bearings and
+    ranges (also beyond the table's, clipped), a platform with no columns; also when the
+    SE array has no flat view (a transposed copy read back)."""
     rng = np.random.default_rng(3)
     shape = (3, 4, 2, 36, 12, 5)
     se = rng.normal(0.0, 20.0, shape)
@@ -220,36 +222,20 @@ def test_lookup_many_is_each_platform_s_lookup(contiguous):
                     sonar_depths=np.array([10.0, 60.0]), azimuths_deg=np.arange(0.0, 360.0, 10.0),
                     ranges=np.linspace(0.0, 11000.0, 12), depths=np.array([15.0, 45.0, 75.0, 105.0, 135.0]), se=se)
     platforms = [(900.0, 3600.0, 0.0), (4100.0, 1400.0, 55.0), (2999.0, 2001.0, 34.0), (5000.0, 0.0, 200.0)]
-    counts = [7, 0, 11, 5]
-    n = sum(counts)
-    bearing = rng.uniform(-180.0, 180.0, n)
-    dist = rng.uniform(-100.0, 13000.0, n)
-    depth_idx = rng.integers(0, 5, n)
-    got = table.lookup_many([p[0] for p in platforms], [p[1] for p in platforms], [p[2] for p in platforms],
-                            counts, bearing, dist, depth_idx)
-    want, s = [], 0
-    for (x, y, d), c in zip(platforms, counts):
-        want.append(table.lookup(x, y, d, bearing[s:s + c], dist[s:s + c], depth_idx[s:s + c]))
-        s += c
-    want = np.concatenate(want)
-    assert got.shape == (n,) and got.tobytes() == want.tobytes()
-    # targets in runs of 3 sharing a bearing and a range (a water column's depths): one
-    # bearing and range per run, the same values as the targets given one by one
-    runs = [2, 0, 4, 1]
-    cb, cd = rng.uniform(-180.0, 180.0, sum(runs)), rng.uniform(-100.0, 13000.0, sum(runs))
-    cdepth = rng.integers(0, 5, 3 * sum(runs))
-    args = ([p[0] for p in platforms], [p[1] for p in platforms], [p[2] for p in platforms], [3 * r for r in runs])
-    got = table.lookup_many(*args, cb, cd, cdepth, repeat=3)
-    want = table.lookup_many(*args, np.repeat(cb, 3), np.repeat(cd, 3), cdepth)
-    assert got.shape == (3 * sum(runs),) and got.tobytes() == want.tobytes()
-    # water columns: the bins found once, then any subset of the columns gathered at a
-    # column's target depths gives each platform's own lookup of those targets
+    runs = [7, 0, 11, 5]
+    n = sum(runs)
+    cb, cd = rng.uniform(-180.0, 180.0, n), rng.uniform(-100.0, 13000.0, n)
     levels = np.array([4, 0, 2])
-    flat, w1, w = table.column_bins(*args[:3], runs, cb, cd)
-    assert flat.shape == w1.shape == w.shape == (sum(runs),)
-    keep = rng.random(sum(runs)) < 0.6
-    got = table.gather_columns(flat[keep], w1[keep], w[keep], levels)
-    platform_of = np.repeat(np.arange(len(platforms)), runs)[keep]
-    want = np.array([table.lookup(*platforms[k], np.full(3, b), np.full(3, r), levels)
-                     for k, b, r in zip(platform_of, cb[keep], cd[keep])]).reshape(-1, 3)
-    assert got.shape == (int(keep.sum()), 3) and got.tobytes() == want.tobytes()
+    flat, w1, w = table.column_bins([p[0] for p in platforms], [p[1] for p in platforms], [p[2] for p in platforms],
+                                    runs, cb, cd)
+    assert flat.shape == w1.shape == w.shape == (n,)
+    platform_of = np.repeat(np.arange(len(platforms)), runs)
+    for keep in (np.ones(n, dtype=bool), rng.random(n) < 0.6):
+        got = table.gather_columns(flat[keep], w1[keep], w[keep], levels)
+        want = np.array([table.lookup(*platforms[k], np.full(3, b), np.full(3, r), levels)
+                         for k, b, r in zip(platform_of[keep], cb[keep], cd[keep])]).reshape(-1, 3)
+        assert got.shape == (int(keep.sum()), 3) and got.tobytes() == want.tobytes()
+    # one platform alone (a speculation alternate's world)
+    f1, a1, b1 = table.column_bins([platforms[2][0]], [platforms[2][1]], [platforms[2][2]], [4], cb[:4], cd[:4])
+    want = np.array([table.lookup(*platforms[2], np.full(3, b), np.full(3, r), levels) for b, r in zip(cb[:4], cd[:4])])
+    assert table.gather_columns(f1, a1, b1, levels).tobytes() == want.tobytes()

@@ -355,8 +355,9 @@ class World:
     def _predict_pings(self, oids) -> None:
         """:meth:`_predicted_pings` of the vessels ``oids`` computed together: each one's
         predicted states and their cells within T_physical as :meth:`ping_pd` finds them,
-        then one vectorised SE lookup (:meth:`_se_many`) and one Pd for all of them (the
-        values of one ping at a time, element by element), kept as it keeps them."""
+        then one SE gather (:meth:`_column_bins`, :meth:`_gather_bins`) and one Pd for all
+        of them (the values of one ping at a time, element by element), kept as it keeps
+        them."""
         if not oids:
             return
         states, geo = [], []
@@ -365,11 +366,12 @@ class World:
             for _ in range(self.claims_steps):
                 at = filter_move(at, coast(at), self.step_m, self.inertia, self.grid.size, self.table.sonar_depths)
                 states.append(at)
-                geo.append(self._geometry(at, self.t_physical, inclusive=False))
-        counts = [g[0].size for g in geo]
-        idx, dist, bearing, dtheta = (np.concatenate([g[k] for g in geo]) for k in range(4))
-        pd = self._pd(self._se_many(states, counts, bearing, dist, dtheta, idx), idx)
-        bounds = np.cumsum([0] + counts)
+                geo.append(self._column_geometry(at, self.t_physical, inclusive=False))
+        cols, dist, bearing, dtheta = (np.concatenate([g[k] for g in geo]) for k in range(4))
+        idx = self._cells(cols)
+        pd = self._pd(self._gather_bins(*self._column_bins(states, [g[0].size for g in geo], bearing, dist,
+                                                           dtheta)).reshape(-1), idx)
+        bounds = np.cumsum([0] + [g[0].size * self.grid.nz for g in geo])
         k = 0
         for oid in oids:
             lo, hi = bounds[k], bounds[k + self.claims_steps]
@@ -474,19 +476,21 @@ class World:
                                  self.depth_idx[idx])
         return base + directional_gain(dtheta, self.gain_table)
 
-    def _se_many(self, states, counts, bearing, dist, dtheta, idx) -> np.ndarray:
-        """:meth:`_se` for several states at once: state k for the next ``counts[k]`` of the
-        concatenated cells (one vectorised table lookup; the same values, element by
-        element). The cells are whole columns, each column's depths one after the other
-        (what :meth:`_geometry` gives): bearing, distance and dTHETA are the column's, so
-        the table's azimuth and range bins (``SETable.lookup_many``'s ``repeat``) and the
-        directional gain are computed once per column and repeated over depth, the same
-        numbers."""
-        nz = self.grid.nz
-        base = self.table.lookup_many([st.position[0] for st in states], [st.position[1] for st in states],
-                                      [st.sonar_depth_m for st in states], counts, bearing[::nz], dist[::nz],
-                                      self.depth_idx[idx], repeat=nz)
-        return base + np.repeat(directional_gain(dtheta[::nz], self.gain_table), nz)
+    def _column_bins(self, states, counts, bearing, dist, dtheta):
+        """(flat index, 1 - w, w, directional gain) of water columns, state k for the next
+        ``counts[k]`` of the columns (bearing, distance, dTHETA): what an SE lookup finds
+        before it gathers (``SETable.column_bins``), the gain once per column (dTHETA is the
+        column's), for :meth:`_gather_bins`."""
+        flat, w1, w = self.table.column_bins([st.position[0] for st in states], [st.position[1] for st in states],
+                                             [st.sonar_depth_m for st in states], counts, bearing, dist)
+        return flat, w1, w, directional_gain(dtheta, self.gain_table)
+
+    def _gather_bins(self, flat, w1, w, gain) -> np.ndarray:
+        """(columns, depths) SE of the columns whose :meth:`_column_bins` these are, at the
+        grid's levels: the values :meth:`_se` gives their cells."""
+        se = self.table.gather_columns(flat, w1, w, self.depth_idx[:self.grid.nz])
+        se += gain[:, None]
+        return se
 
     def _prepare_pings(self, order) -> None:
         """SE where the vessels of ``order`` ping (the cells within T_physical of each
@@ -501,9 +505,7 @@ class World:
         # one state (a speculation alternate): its arrays as they are, not concatenated copies
         cols = [(n.col_bearing, n.col_dist, n.col_dtheta) for n in todo]
         b, d, dt = cols[0] if len(cols) == 1 else [np.concatenate(c) for c in zip(*cols)]
-        flat, w1, w = self.table.column_bins([n.state.position[0] for n in todo], [n.state.position[1] for n in todo],
-                                             [n.state.sonar_depth_m for n in todo], [c[0].size for c in cols], b, d)
-        gain = directional_gain(dt, self.gain_table)
+        flat, w1, w, gain = self._column_bins([n.state for n in todo], [c[0].size for c in cols], b, d, dt)
         s = 0
         for n, (bn, dn, _) in zip(todo, cols):
             e = s + bn.size
@@ -517,12 +519,7 @@ class World:
         """SE (columns, depths) over the columns of each of ``nears`` (where its mask of
         ``masks``, one per column, is true), from its kept bins, in one gather for all."""
         parts = [n.bins for n in nears] if masks is None else [[a[m] for a in n.bins] for n, m in zip(nears, masks)]
-        if len(parts) == 1:
-            flat, w1, w, gain = parts[0]
-        else:
-            flat, w1, w, gain = [np.concatenate(c) for c in zip(*parts)]
-        se = self.table.gather_columns(flat, w1, w, self.depth_idx[:self.grid.nz])
-        se += gain[:, None]
+        se = self._gather_bins(*(parts[0] if len(parts) == 1 else [np.concatenate(c) for c in zip(*parts)]))
         if len(nears) == 1:
             return [se]
         return np.split(se, np.cumsum([p[0].size for p in parts])[:-1])

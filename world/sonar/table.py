@@ -112,41 +112,6 @@ class SETable:
         step = 360.0 / len(self.azimuths_deg)
         return np.mod(np.rint((az - self.azimuths_deg[0]) / step).astype(int), len(self.azimuths_deg))
 
-    def lookup_many(self, x, y, sonar_depth_m, counts, bearing_math_deg, range_m, depth_idx,
-                    repeat: int = 1) -> np.ndarray:
-        """:meth:`lookup` for several platforms in one go: platform k at (x[k], y[k],
-        sonar_depth_m[k]) for the next ``counts[k]`` targets of the concatenated
-        (bearing, range, depth index). Each element is gathered and interpolated by the
-        same operations on the same numbers as in :meth:`lookup`, so the same values.
-
-        ``repeat`` r: the targets come in runs of r that share a bearing and a range (a
-        water column's depths): ``bearing_math_deg`` and ``range_m`` hold one value per
-        run, ``counts`` and ``depth_idx`` count and index targets. The azimuth and range
-        bins are then found once per run, the same numbers as target by target."""
-        depth_idx = np.asarray(depth_idx)
-        if not self.se.flags.c_contiguous:  # no flat view: platform by platform
-            if repeat != 1:
-                bearing_math_deg, range_m = np.repeat(bearing_math_deg, repeat), np.repeat(range_m, repeat)
-            bounds = np.cumsum([0, *counts])
-            parts = [self.lookup(x[k], y[k], sonar_depth_m[k], bearing_math_deg[a:b], range_m[a:b], depth_idx[a:b])
-                     for k, (a, b) in enumerate(zip(bounds[:-1], bounds[1:]))]
-            return np.concatenate(parts) if parts else np.zeros(0)
-        ix = self.nearest(self.platform_x, np.asarray(x, dtype=float))
-        iy = self.nearest(self.platform_y, np.asarray(y, dtype=float))
-        isd = self.nearest(self.sonar_depths, np.asarray(sonar_depth_m, dtype=float))
-        ia = self.azimuth_index(bearing_math_deg)
-        i0, w = self._range_bins(range_m)
-        _, ny, nsd, naz, nr, nd = self.se.shape
-        platform = ((ix * ny + iy) * nsd + isd) * (naz * nr * nd)
-        if repeat == 1:
-            flat = np.repeat(platform, counts) + (ia * nr + i0) * nd + depth_idx
-        else:
-            runs = np.asarray(counts) // repeat
-            flat = np.repeat(np.repeat(platform, runs) + (ia * nr + i0) * nd, repeat) + depth_idx
-            w = np.repeat(w, repeat)
-        se = self.se.reshape(-1)
-        return se[flat] * (1.0 - w) + se[flat + nd] * w
-
     def column_bins(self, x, y, sonar_depth_m, counts, bearing_math_deg, range_m):
         """What a lookup finds before it gathers, for water columns: (flat index into the
         table of the lower range bin at target depth index 0, 1 - w, w the upper bin's
@@ -166,7 +131,7 @@ class SETable:
     def gather_columns(self, flat, w1, w, depth_idx) -> np.ndarray:
         """(n, len(depth_idx)) SE of n water columns at the target depth indices
         ``depth_idx``, from their :meth:`column_bins`: element by element the operations
-        and numbers of :meth:`lookup` and :meth:`lookup_many`, so the same values."""
+        and numbers of :meth:`lookup`, so the same values."""
         _, ny, nsd, naz, nr, nd = self.se.shape
         depth_idx = np.asarray(depth_idx)
         if not self.se.flags.c_contiguous:  # no flat view: the same entries by their indices
