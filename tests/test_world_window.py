@@ -390,3 +390,24 @@ def test_a_step_gathers_se_only_where_it_pings_and_the_first_sense_the_rest_for_
     for vid in ("v1", "v0", "v2", "v1"):
         _check_sense(w, vid)
     assert calls == [ping, sensed]
+
+
+def test_the_sensed_mark_by_columns_also_on_a_strided_mask():
+    """Each step marks every cell within T_virtual of every vessel sensed (the whole-grid
+    reference, accumulated over the steps), through the mask's (column, depth) view, also
+    for a strided mask (whose reshape must be a view, not a copy the marks are lost in)."""
+    sc = _scenario((40000.0, 30000.0), vessels=[((10000.0, 10000.0), 30.0), ((30000.0, 20000.0), 200.0)],
+                   t_virtual=8000.0)
+    moves = {"v0": Move((300.0, 200.0), 10.0), "v1": Move((-300.0, 0.0), 0.0)}
+    for strided in (False, True):
+        w = World(sc)
+        want = w.sensed.copy()
+        if strided:
+            w.sensed = np.zeros(2 * w.grid.n, dtype=bool)[::2]
+            w.sensed[:] = want
+            assert not w.sensed.flags.c_contiguous
+        for _ in range(3):
+            w.step(moves)
+            want |= ref_sensed(w)
+            _same(np.ascontiguousarray(w.sensed), want)
+        assert 0 < want.sum() < want.size

@@ -525,14 +525,15 @@ class World:
         return np.split(se, np.cumsum([p[0].size for p in parts])[:-1])
 
     def _near_of(self, vid: str, st: VesselState) -> "_Near":
-        """The cells within T_virtual of state ``st`` of vessel ``vid`` (inclusive,
-        ascending) with their distance, bearing and dTHETA: computed once per state object
-        and kept (the key is the state itself, held so that its identity cannot be
-        reused). The ping from that state takes its cells within T_physical from them, its
-        sensed mark all of them, and the next sense of it reads them with the ping's SE
-        over the cells it reached: each element is the same operations on the same
-        numbers whatever the radius or the subset, so these are the cells and values
-        :meth:`ping_pd` and a fresh geometry compute, bit for bit. Read-only."""
+        """The water columns within T_virtual of state ``st`` of vessel ``vid`` (inclusive,
+        ascending) with their distance, bearing and dTHETA (:class:`_Near`; its cells made
+        when read): computed once per state object and kept (the key is the state itself,
+        held so that its identity cannot be reused). The ping from that state takes its
+        columns within T_physical from them, its sensed mark all of them, and the next
+        sense of it reads them with the ping's SE bins: each element is the same
+        operations on the same numbers whatever the radius or the subset, so these are the
+        cells and values :meth:`ping_pd` and a fresh geometry compute, bit for bit.
+        Read-only."""
         hit = self._near.get(vid)
         if hit is not None and hit.state is st:
             return hit
@@ -656,6 +657,8 @@ class World:
     def _mark_sensed(self) -> None:
         if not self.measures:
             return
+        # whole columns: the rows of the (column, depth) view (a view whatever the mask's
+        # stride: the mask is one-dimensional)
+        by_column = self.sensed.reshape(-1, self.grid.nz)
         for vid in self.active:
-            # whole columns: the rows of the (column, depth) view
-            self.sensed.reshape(-1, self.grid.nz)[self._near_of(vid, self.vessels[vid]).cols] = True
+            by_column[self._near_of(vid, self.vessels[vid]).cols] = True
