@@ -57,7 +57,7 @@ def constraint_rule(v_requested, v_prev, v_filtered, tol: float = 1e-6) -> Memor
     """The association the environment filter teaches, or None if it changed nothing."""
     di = np.asarray(v_requested, dtype=float) - np.asarray(v_prev, dtype=float)
     df = np.asarray(v_filtered, dtype=float) - np.asarray(v_prev, dtype=float)
-    if np.max(np.abs(di - df)) <= tol:
+    if np.maximum.reduce(np.abs(di - df), axis=None) <= tol:
         return None
     cond = PropertyObject(CONSTRAINT_TYPE).set(P.DPOS, _dpos(di))
     eff = PropertyObject(CONSTRAINT_TYPE).set(P.DPOS, _dpos(df))

@@ -144,7 +144,7 @@ def membership(space: PropertySpace, u_vals, u_active, u_type: int, v_vals, v_ac
         p = np.exp(-(M - N) / np.maximum(M, 1.0))  # partial-information multiplier
         m = p[None, :] * np.exp(np.minimum(logm, 0.0))
         oor = (U > hi) | (U < lo)
-        bad = np.flatnonzero(oor.any(axis=0))
+        bad = oor.any(axis=0).nonzero()[0]
         if bad.size:  # m_k = 0 for an input outside its property's range
             m = np.where(oor[:, bad].astype(float) @ W[:, bad].T.astype(float) > 0, 0.0, m)
     return m * alive[None, :]
@@ -296,7 +296,7 @@ class MembershipPlan:
         np.multiply(out, ws["pa"][:n], out=out)
         if check_range:  # m_k = 0 for an input outside its property's range
             oor = (U > self.hi) | (U < self.lo)
-            bad = np.flatnonzero(oor.any(axis=0))
+            bad = oor.any(axis=0).nonzero()[0]
             if bad.size:
                 zero = oor[:, bad].astype(float) @ self.W[:, bad].T.astype(float) > 0
                 out[zero] = 0.0
@@ -316,7 +316,7 @@ class MembershipPlan:
         np.multiply(out, self.pa, out=out)
         oor = (U > self.hi) | (U < self.lo)
         if oor.any():  # m_k = 0 for an input outside its property's range
-            bad = np.flatnonzero(oor.any(axis=0))
+            bad = oor.any(axis=0).nonzero()[0]
             out[oor[:, bad].astype(float) @ self.W[:, bad].T.astype(float) > 0] = 0.0
         return out
 
@@ -446,7 +446,7 @@ def reaction_blocks(rplan: ReactionPlan, m, values, valid, indicator):
         num, den = m @ rplan.E, m @ rplan.D
         np.greater(den, 0, out=valid)
         np.divide(num, den, out=values, where=valid)
-        np.max(m, axis=1, out=indicator)
+        np.maximum.reduce(m, axis=1, out=indicator)
         return
     bs = block_size(m.shape[1], rplan.E.shape[1])
     B = block_rows(S, bs)

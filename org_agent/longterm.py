@@ -94,7 +94,7 @@ def longterm_reaction(core: Core, space: PropertySpace, org_xy, internal_map: np
     x, d, p = space.cols(P.POS).start, space.cols(P.DIST).start, space.cols(P.PROB).start
     V[:, d] = np.hypot(V[:, x] - org_xy[0], V[:, x + 1] - org_xy[1])
     cells = np.array([mo.cell for mo in items])
-    at = np.flatnonzero(cells >= 0)
+    at = (cells >= 0).nonzero()[0]
     if at.size:
         prob = np.asarray(internal_map[cells[at]], dtype=float)
         ok = np.isfinite(prob)
@@ -107,7 +107,7 @@ def longterm_reaction(core: Core, space: PropertySpace, org_xy, internal_map: np
     r = (core if rules is None else rules).react(batch)
     ddist, ok = r.effect(P.DDIST)
     keep = ok & (r.indicator >= min_m) & (r.indicator > 0)
-    trace = [(row.ids[goals[k]], float(r.indicator[k])) for k in np.flatnonzero(keep)]
+    trace = [(row.ids[goals[k]], float(r.indicator[k])) for k in keep.nonzero()[0]]
     if not keep.any():
         return None, 0, trace
     v = dist_effect_to_velocity(space, org_xy, batch.values[keep][:, space.cols(P.POS)], ddist[keep, 0])

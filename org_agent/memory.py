@@ -196,9 +196,9 @@ class Row:
             if not effect_only:
                 sel = np.arange(len(self))
             elif u_type is None:
-                sel = np.flatnonzero(has)
+                sel = has.nonzero()[0]
             else:
-                sel = np.flatnonzero(has & (types == int(u_type)))
+                sel = (has & (types == int(u_type))).nonzero()[0]
             cache[key] = sel = _frozen(sel)[0]
         return sel
 
@@ -411,7 +411,7 @@ class Core:
         # nothing merges into a static goal (a human-defined waypoint stays where it is)
         fixed = np.array([it.origin == "static_goal" for it in row.items])
         m = np.where((has == has_effect) & ~fixed, m[0], 0.0)
-        best = int(np.argmax(m))
+        best = int(m.argmax())
         if m[best] >= row.t_e:
             return self._merge(row, best, mo, float(m[best]), iteration)
         if len(row) < row.capacity:
@@ -423,7 +423,7 @@ class Core:
                + np.array([it.merge_count for it in row.items]) + has.astype(float)
                + (types == mo.condition.type).astype(float))
         rel = np.where(eligible, rel, np.inf)
-        j = int(np.argmin(rel))
+        j = int(rel.argmin())
         old_id = row.ids[j]
         effects = not (_no_effect(row.items[j]) and _no_effect(mo))
         types = (row.items[j].condition.type, mo.condition.type)

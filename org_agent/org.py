@@ -186,7 +186,7 @@ class Org:
                 far = np.where(beyond, indicator, 0.0)
             if self.spec.goals_skip_returns:
                 far[np.asarray(stim.rxss, dtype=bool)] = 0.0
-            best = int(np.argmax(far))
+            best = int(far.argmax())
             if far[best] > 0:
                 goal = goal_from_stimulus(batch, int(best), int(stim.idx[best]))
                 ev = self.core.learn(goal, self.iteration)

@@ -228,12 +228,14 @@ def attention_focus(indicator: np.ndarray, n: int, finite: bool = False) -> np.n
     if n <= 0:  # no attention (NUM_OBJECTS is at least 1 in the ORG; a caller may ask)
         return np.zeros(0, dtype=np.intp)
     if finite and n < ind.size:
-        kth = np.partition(ind, ind.size - n)[ind.size - n]  # the n-th largest of all
+        part = ind.copy()
+        part.partition(ind.size - n)
+        kth = part[ind.size - n]  # the n-th largest of all
         if kth > 0:  # then it is the n-th largest positive one too
-            cand = np.flatnonzero(ind >= kth)
+            cand = (ind >= kth).nonzero()[0]
             order = np.lexsort((cand, -ind[cand]))
             return cand[order][:n]
-    cand = np.flatnonzero(ind > 0)
+    cand = (ind > 0).nonzero()[0]
     if cand.size > n:
         kth = np.partition(ind[cand], cand.size - n)[cand.size - n]
         cand = cand[ind[cand] >= kth]

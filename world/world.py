@@ -182,7 +182,7 @@ class _Near:
     def cells(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(distance, bearing, dTHETA) of every cell."""
         if self._cells is None:
-            self._cells = tuple(np.repeat(a, self.iz.size) for a in (self.col_dist, self.col_bearing, self.col_dtheta))
+            self._cells = tuple(a.repeat(self.iz.size) for a in (self.col_dist, self.col_bearing, self.col_dtheta))
             for a in self._cells:
                 a.setflags(write=False)
         return self._cells
@@ -581,12 +581,12 @@ class World:
         dy = self._yc - p[1]
         # hypot(dx, dy) >= |dx|: a column out along one axis is out; the margin of a cell
         # only keeps the box safe, the exact test below decides
-        ix = np.flatnonzero(np.abs(dx) <= radius + g.cell_x)
-        iy = np.flatnonzero(np.abs(dy) <= radius + g.cell_y)
+        ix = (np.abs(dx) <= radius + g.cell_x).nonzero()[0]
+        iy = (np.abs(dy) <= radius + g.cell_y).nonzero()[0]
         rx, ry = dx[ix], dy[iy]
         d = np.hypot(rx[:, None], ry[None, :])
         inside = d <= radius if inclusive else d < radius
-        a, b = np.nonzero(inside)  # C order: ascending (ix, iy)
+        a, b = inside.nonzero()  # C order: ascending (ix, iy)
         return ix[a] * g.ny + iy[b], rx[a], ry[b], d[inside]  # d[inside]: d[a, b], the same C order
 
     def _cells(self, cols: np.ndarray) -> np.ndarray:

@@ -158,6 +158,7 @@ class SETable:
         """(lower range bin, weight of the upper one) of each range: linear interpolation
         between the table's evenly spaced ranges, clipped to them."""
         r0, dr = self.ranges[0], self.ranges[1] - self.ranges[0]
-        fr = np.clip((np.asarray(range_m, dtype=float) - r0) / dr, 0.0, len(self.ranges) - 1.0)
+        # clipped to the table's ranges (np.minimum of np.maximum: np.clip's values without its wrapper)
+        fr = np.minimum(np.maximum((np.asarray(range_m, dtype=float) - r0) / dr, 0.0), len(self.ranges) - 1.0)
         i0 = np.minimum(fr.astype(int), len(self.ranges) - 2)
         return i0, fr - i0
