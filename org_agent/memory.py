@@ -533,16 +533,14 @@ def _merge_objects(old: PropertyObject, new: PropertyObject, m: float, half: boo
     """U <- U - U m + U_in m on common properties; properties only the input has are
     adopted (mergeNodes in the listing). ``half``: the listing's mergeNodes, which takes
     half that step."""
-    out = old.copy()
-    common = PropertySpace.col_mask(old.active & new.active)
-    only_new = PropertySpace.col_mask(new.active & ~old.active)
     merged = old.values - old.values * m + new.values * m
     if half:
         merged = (merged + old.values) / 2.0
-    out.values = np.where(common, merged, out.values)
-    out.values = np.where(only_new, new.values, out.values)
-    out.active = old.active | new.active
-    return out
+    values = np.where(PropertySpace.col_mask(old.active & new.active), merged, old.values)
+    only_new = new.active & ~old.active
+    if only_new.any():
+        values = np.where(PropertySpace.col_mask(only_new), new.values, values)
+    return PropertyObject(old.type, old.active | new.active, values)
 
 
 def _po_to_state(po: PropertyObject | None):
