@@ -497,6 +497,14 @@ class Core:
         self.next_id += 1
         return self.next_id
 
+    def take_events(self) -> list[dict]:
+        """The events of :attr:`history` since the last take, oldest first; they are then
+        forgotten, so the history of a long-lived ORG whose events are taken (a service
+        sending them on) does not grow with the run."""
+        events = list(self.history)
+        self.history.clear()  # in place: Org.adopt keeps this list object
+        return events
+
     def _event(self, row: Row, slot: int, cid: int, event: str, mo: MemoryObject, iteration: int, m: float) -> dict:
         ev = {"iteration": iteration, "row": row.name, "slot": slot, "cluster": cid, "event": event,
               "origin": mo.origin, "m": round(m, 6), "t_e": round(row.t_e, 6)}

@@ -169,7 +169,6 @@ class AgentService:
         self.start_timeout_s = start_timeout_s
         self.world_grace_s = float(world_grace_s)
         self.snapshot_timeout_s = float(snapshot_timeout_s)
-        self.recorded = 0
         self.agent = None
         self.rejected = 0
         self._out: list = []
@@ -188,10 +187,7 @@ class AgentService:
         self.reference_org = make_org(f.sc, f.world, self.vid)
 
     def _new_events(self) -> list[dict]:
-        h = self.agent.org.core.history
-        ev = h[self.recorded:]
-        self.recorded = len(h)
-        return ev
+        return self.agent.org.core.take_events()
 
     def _snapshot(self, iteration: int):
         """The world's snapshot of ``iteration``: the process's (:class:`SnapshotCache`)
@@ -258,7 +254,7 @@ class AgentService:
         if msg.org_state is not None:
             org.load_state(msg.org_state)
             org.pending = None
-            self.recorded = len(org.core.history)
+            org.core.take_events()  # events before the world rolled back are void
             self._answered.clear()  # answers given before the world rolled back are void
             log.info("%s: ORG state of iteration %s loaded", self.vid, msg.org_state.get("iteration"))
         t0 = time.perf_counter()

@@ -72,6 +72,15 @@ def test_learning_events_by_hand(space):
     assert [e["event"] for e in core.history] == ["created", "created", "merged", "replaced", "discarded"]
     assert core.history[-1] == ev
     assert core.rows["rt"].ids == [1, 3]
+    # a service takes the events it sends on: then they are gone, and the next take holds
+    # only what came after (a long run's history does not grow); the list is the same object
+    history = core.history
+    taken = core.take_events()
+    assert [e["event"] for e in taken] == ["created", "created", "merged", "replaced", "discarded"]
+    assert core.history is history and history == []
+    assert core.take_events() == []
+    ev = core.learn(rule(14.0), 8)
+    assert core.take_events() == [ev] and ev["event"] == "merged"
 
 
 def test_long_term_row_events_are_named_lt(space):

@@ -48,7 +48,6 @@ def run_local(scenario, out_dir: str | Path, seed: int | None = None, iterations
     runner = pool_runner(scenario, pool) if pool else in_process_runner(scenario, table)
     agents = {vid: VesselAgent(scenario, world, vid, runner, sharing) for vid in world.vessel_ids}
     rec = Recorder(scenario, world, out_dir, planner="org", sharing=sharing)
-    recorded = {vid: 0 for vid in agents}
     bar = iteration_bar(scenario.run.iterations, f"{scenario.name} x{len(agents)}", progress)
     area = scenario_area(scenario)  # what each winner's EDGE is measured from
     try:
@@ -68,8 +67,7 @@ def run_local(scenario, out_dir: str | Path, seed: int | None = None, iterations
             if sharing == "map+rules":
                 share_rules(agents, world.iteration)
             for vid, ag in agents.items():
-                rec.rule_events(vid, ag.org.core.history[recorded[vid]:])
-                recorded[vid] = len(ag.org.core.history)
+                rec.rule_events(vid, ag.org.core.take_events())
                 rec.rulebase(vid, world.iteration, ag.org.rule_base())
             rec.iteration(world.iteration, states, moves, decisions, sensed=sensed)
             bar.update(1)
