@@ -237,7 +237,9 @@ def attention_focus(indicator: np.ndarray, n: int, finite: bool = False) -> np.n
             return cand[order][:n]
     cand = (ind > 0).nonzero()[0]
     if cand.size > n:
-        kth = np.partition(ind[cand], cand.size - n)[cand.size - n]
+        vals = ind[cand]  # a gather is a copy: partitioned in place
+        vals.partition(cand.size - n)
+        kth = vals[cand.size - n]
         cand = cand[ind[cand] >= kth]
     order = np.lexsort((cand, -ind[cand]))
     return cand[order][:n]

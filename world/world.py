@@ -161,7 +161,7 @@ class _Near:
     and dTHETA (its column's) are made at the first read, read-only."""
 
     __slots__ = ("state", "cols", "iz", "col_dist", "col_bearing", "col_dtheta", "_idx", "_cells", "se", "bins",
-                 "reach", "se_ping")
+                 "se_ping")
 
     def __init__(self, state, cols, iz, col_dist, col_bearing, col_dtheta):
         self.state, self.cols, self.iz = state, cols, iz
@@ -169,8 +169,8 @@ class _Near:
         self._idx = self._cells = None
         self.se = None  # SE over every cell, once a sense asked for it
         # set by a step pinging from the state: each column's table bins and directional
-        # gain, which columns the ping reaches (d < T_physical), and SE over their cells
-        self.bins = self.reach = self.se_ping = None
+        # gain, and SE over the cells of the columns the ping reaches (d < T_physical)
+        self.bins = self.se_ping = None
 
     @property
     def idx(self) -> np.ndarray:
@@ -501,19 +501,22 @@ class World:
         todo = [n for n in (self._near_of(v, self.vessels[v]) for v in order) if n.se is None and n.se_ping is None]
         if not todo:
             return
-        nz = self.grid.nz
         # one state (a speculation alternate): its arrays as they are, not concatenated copies
         cols = [(n.col_bearing, n.col_dist, n.col_dtheta) for n in todo]
         b, d, dt = cols[0] if len(cols) == 1 else [np.concatenate(c) for c in zip(*cols)]
         flat, w1, w, gain = self._column_bins([n.state for n in todo], [c[0].size for c in cols], b, d, dt)
         s = 0
-        for n, (bn, dn, _) in zip(todo, cols):
+        for n, (bn, _, _) in zip(todo, cols):
             e = s + bn.size
             n.bins = (flat[s:e], w1[s:e], w[s:e], gain[s:e])
-            n.reach = dn < self.t_physical  # per column: the distance is the column's
             s = e
-        for n, se in zip(todo, self._gather(todo, [n.reach for n in todo])):
+        for n, se in zip(todo, self._gather(todo, [self._ping_columns(n) for n in todo])):
             n.se_ping = se.reshape(-1)
+
+    def _ping_columns(self, near: "_Near") -> np.ndarray:
+        """Which of ``near``'s columns a ping from its state reaches (d < T_physical; the
+        distance is the column's, the same for its depths)."""
+        return near.col_dist < self.t_physical
 
     def _gather(self, nears, masks=None) -> list:
         """SE (columns, depths) over the columns of each of ``nears`` (where its mask of
@@ -622,12 +625,11 @@ class World:
         near = self._near_of(vid, self.vessels[vid])
         if near.se is None and near.se_ping is None:
             self._prepare_pings([vid])
-        if near.se_ping is not None:
-            idx = self._cells(near.cols[near.reach])
-            return idx, self._pd(near.se_ping.reshape(-1), idx)
-        reach = near.cells()[0] < self.t_physical
-        idx = near.idx[reach]
-        return idx, self._pd(near.se[reach], idx)
+        reach = self._ping_columns(near)
+        idx = self._cells(near.cols[reach])
+        # the step's SE of those columns, or (a state sensed before its ping) the sense's
+        se = near.se_ping if near.se_ping is not None else near.se.reshape(-1, self.grid.nz)[reach]
+        return idx, self._pd(se.reshape(-1), idx)
 
     def _pd(self, se: np.ndarray, idx: np.ndarray) -> np.ndarray:
         """Pd of the cells ``idx`` at SE ``se``; false targets have Pd 0."""
