@@ -20,6 +20,38 @@ def _strip(s):
     return {k: v for k, v in s.items() if k not in ("wall_s", "speculation_wall_share")}
 
 
+def test_a_run_hands_the_learn_events_over_and_keeps_none(tmp_path, monkeypatch):
+    """Every LEARN event of a local run lands in rules.jsonl once, and the ORGs keep none
+    of them afterwards (a long run's history does not grow in the process)."""
+    import services.runs.local as local
+    from org_agent.agent import VesselAgent
+    from org_agent.memory import Core
+
+    agents, made = [], []
+
+    class Recorded(VesselAgent):
+        def __init__(self, *a, **k):
+            super().__init__(*a, **k)
+            agents.append(self)
+
+    real = Core._event
+
+    def counted(self, *a, **k):
+        ev = real(self, *a, **k)
+        made.append(ev)
+        return ev
+
+    monkeypatch.setattr(local, "VesselAgent", Recorded)
+    monkeypatch.setattr(Core, "_event", counted)
+    sc = load_scenario("paper-fig15")
+    sc.speculation.enabled = False
+    run_local(sc, tmp_path / "r", iterations=12, plots=False)
+    rows = [json.loads(line) for line in (tmp_path / "r" / "rules.jsonl").read_text().splitlines()]
+    assert len(agents) == 1 and len(rows) > 12  # a goal and a constraint most iterations
+    assert [{k: v for k, v in r.items() if k != "vessel"} for r in rows] == made
+    assert all(ag.org.core.history == [] for ag in agents)
+
+
 def test_same_seed_same_summary(tmp_path):
     sc = load_scenario("paper-fig15")
     a = run_local(sc, tmp_path / "a", iterations=30, plots=False)
