@@ -18,7 +18,9 @@ def dist_effect_to_velocity(space: PropertySpace, org_xy, stim_pos, ddist) -> np
     """(W, 2) velocities for W stimuli with DIST' effects ``ddist`` (normalised)."""
     d = np.asarray(stim_pos, dtype=float)[:, :2] - np.asarray(org_xy, dtype=float)[None, :2]
     n = np.hypot(d[:, 0], d[:, 1])
-    if (n > 0).all():  # the usual case: every quotient is taken, as the masked divide takes it
+    # the usual case: every quotient is taken, as the masked divide takes it (NaN and
+    # 0 go the masked way; count_nonzero for all(), whose Python-level wrapper costs more)
+    if np.count_nonzero(n > 0) == n.size:
         u = d / n[:, None]
     else:
         u = np.divide(d, n[:, None], out=np.zeros(d.shape), where=n[:, None] > 0)

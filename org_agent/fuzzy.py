@@ -188,7 +188,7 @@ class PlanStructure:
         N = common.sum(axis=1).astype(float)
         M = v_active.sum(axis=1).astype(float)
         alive = type_ok & (N > 0)
-        self.live = J > 0 and bool(alive.any())
+        self.live = J > 0 and bool(np.count_nonzero(alive))
         if not self.live:
             return
         wcol = space.col_mask(common)
@@ -198,7 +198,7 @@ class PlanStructure:
         self.lo, self.hi = space.lo[cols], space.hi[cols]
         self.gcols = gcols = space.mf[cols] == GAUSSIAN
         self.sigma = space.sigma[cols]
-        self.all_gauss = bool(gcols.all())
+        self.all_gauss = bool(np.count_nonzero(gcols) == gcols.size)
         if not self.all_gauss:
             self.other = other = ~gcols
             self.o_W = self.W[:, other][None].astype(float)
@@ -315,7 +315,7 @@ class MembershipPlan:
         np.exp(out, out=out)
         np.multiply(out, self.pa, out=out)
         oor = (U > self.hi) | (U < self.lo)
-        if oor.any():  # m_k = 0 for an input outside its property's range
+        if np.count_nonzero(oor):  # m_k = 0 for an input outside its property's range
             bad = oor.any(axis=0).nonzero()[0]
             out[oor[:, bad].astype(float) @ self.W[:, bad].T.astype(float) > 0] = 0.0
         return out
@@ -323,7 +323,7 @@ class MembershipPlan:
     def out_of_range(self, lo, hi) -> bool:
         """Whether inputs with these per-column minima / maxima (NaN ignored) can lie
         outside a property's range (then blocks are checked row by row)."""
-        return bool((lo < self.lo).any() or (hi > self.hi).any())
+        return bool(np.count_nonzero(lo < self.lo) or np.count_nonzero(hi > self.hi))
 
     def membership(self, U) -> np.ndarray:
         """(S, J) memberships of inputs ``U`` (S, C') over ``self.cols``."""

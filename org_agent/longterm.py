@@ -108,7 +108,7 @@ def longterm_reaction(core: Core, space: PropertySpace, org_xy, internal_map: np
     ddist, ok = r.effect(P.DDIST)
     keep = ok & (r.indicator >= min_m) & (r.indicator > 0)
     trace = [(row.ids[goals[k]], float(r.indicator[k])) for k in keep.nonzero()[0]]
-    if not keep.any():
+    if not np.count_nonzero(keep):
         return None, 0, trace
     v = dist_effect_to_velocity(space, org_xy, batch.values[keep][:, space.cols(P.POS)], ddist[keep, 0])
-    return mean(v, axis=0), int(keep.sum()), trace
+    return mean(v, axis=0), int(np.count_nonzero(keep)), trace

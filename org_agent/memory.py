@@ -65,7 +65,7 @@ class Reaction:
 
     @property
     def null(self) -> bool:
-        return not bool(self.valid.any()) if self.valid.size else True
+        return not np.count_nonzero(self.valid)
 
 
 def _plan_type(key: tuple) -> int:
@@ -181,7 +181,7 @@ class Row:
                 cv[j], ca[j], types[j] = mo.condition.values, mo.condition.active, mo.condition.type
                 if mo.effect is not None:
                     ev[j], ea[j] = mo.effect.values, mo.effect.active
-            self._cache = (cv, ca, types, ev, ea, ea.any(axis=1))
+            self._cache = (cv, ca, types, ev, ea, np.logical_or.reduce(ea, axis=1))
         return self._cache
 
     def selection(self, effect_only: bool, u_type: int | None = None) -> np.ndarray:
@@ -247,7 +247,7 @@ class Row:
         plan with non-Gaussian columns reads every cluster's values there, and keeps the
         whole content's key."""
         match = types == u_type
-        if match.all():
+        if np.count_nonzero(match) == match.size:
             return self._content_plan(key + (cv.tobytes(), ca.tobytes(), types.tobytes()), build)
         lean = key + ("typed", types.tobytes(), cv[match].tobytes(), ca[match].tobytes())
         plan = self._by_content.get(lean)
@@ -417,7 +417,7 @@ class Core:
         if len(row) < row.capacity:
             return self._create(row, mo, iteration, float(m[best]))
         eligible = np.array([not it.protected and (has_effect or not has[j]) for j, it in enumerate(row.items)])
-        if not eligible.any():
+        if not np.count_nonzero(eligible):
             return self._event(row, -1, -1, "discarded", mo, iteration, float(m[best]))
         rel = ((1.0 - m) + np.array([it.last_iter for it in row.items]) / max(iteration, 1)
                + np.array([it.merge_count for it in row.items]) + has.astype(float)
@@ -534,7 +534,7 @@ class Core:
 
 def _no_effect(mo: MemoryObject) -> bool:
     """Whether REACT leaves ``mo`` out (Row.arrays()' ``has``: an effect with an active property)."""
-    return mo.effect is None or not bool(mo.effect.active.any())
+    return mo.effect is None or not np.count_nonzero(mo.effect.active)
 
 
 def _merge_objects(old: PropertyObject, new: PropertyObject, m: float, half: bool = False) -> PropertyObject:
@@ -546,7 +546,7 @@ def _merge_objects(old: PropertyObject, new: PropertyObject, m: float, half: boo
         merged = (merged + old.values) / 2.0
     values = np.where(PropertySpace.col_mask(old.active & new.active), merged, old.values)
     only_new = new.active & ~old.active
-    if only_new.any():
+    if np.count_nonzero(only_new):
         values = np.where(PropertySpace.col_mask(only_new), new.values, values)
     return PropertyObject(old.type, old.active | new.active, values)
 

@@ -170,7 +170,7 @@ class Org:
         if win.size:
             v_rt = mean(dist_effect_to_velocity(space, org_xy, stim.pos[win], ddist[win, 0]), axis=0)
             dnum, okn = r.effect(P.DNUM_OBJECTS)
-            if okn[win].any():
+            if np.count_nonzero(okn[win]):
                 self.num_objects = attention_change(space, self.num_objects, float(mean(dnum[win][okn[win], 0])))
 
         # 2. long-term goals: the best-ranked stimulus beyond T_physical joins the list
@@ -215,9 +215,9 @@ class Org:
             if peers.n:
                 rp = self.core.react(peers)
                 dd, okp = rp.effect(P.DDIST)
-                if okp.any():
-                    v = np.asarray(v, dtype=float) + dist_effect_to_velocity(
-                        space, org_xy, peers.values[okp][:, space.cols(P.POS)], dd[okp, 0]).sum(axis=0)
+                if np.count_nonzero(okp):
+                    v = np.asarray(v, dtype=float) + np.add.reduce(dist_effect_to_velocity(
+                        space, org_xy, peers.values[okp][:, space.cols(P.POS)], dd[okp, 0]), axis=0)
 
         # 3. decision: self-reflection
         intended = np.asarray(v, dtype=float)

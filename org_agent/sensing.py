@@ -80,7 +80,7 @@ class SensedBatch:
         self._groups = None
         self._full: StimulusBatch | None = None
         self._rx = np.asarray(stim.rxss, dtype=bool)
-        self._rx_any = bool(self._rx.any())
+        self._rx_any = bool(np.count_nonzero(self._rx))
 
     def source(self, c: int) -> np.ndarray:
         """(S,) the sensed values behind column ``c`` as stimulus_batch() computes them
@@ -132,7 +132,7 @@ class SensedBatch:
         for k, c in enumerate(cols):
             X[k] = self.source(int(c))
         lo, hi = np.minimum.reduce(X, axis=1), np.maximum.reduce(X, axis=1)
-        if np.isnan(lo).any() or np.isnan(hi).any():
+        if np.count_nonzero(np.isnan(lo)) or np.count_nonzero(np.isnan(hi)):
             lo, hi = np.fmin.reduce(X, axis=1), np.fmax.reduce(X, axis=1)
         U = np.empty((self.n, len(cols)))
         np.copyto(U, X.T)
@@ -165,7 +165,7 @@ class SensedBatch:
         if g is None:
             if not self._rx_any:
                 g = [(None, self._active_row(False))]
-            elif self._rx.all():
+            elif np.count_nonzero(self._rx) == self.n:
                 g = [(None, self._active_row(True))]
             else:
                 g = [(np.flatnonzero(~self._rx), self._active_row(False)),
@@ -266,7 +266,7 @@ def peer_batch(space: PropertySpace, org_xy, others, images: bool = True) -> Sti
         pos = np.vstack([pos, im]) if len(pos) else im
     dist = np.hypot(pos[:, 0] - org_xy[0], pos[:, 1] - org_xy[1])
     near = dist <= space.t_virtual
-    if not near.all():
+    if np.count_nonzero(near) < near.size:
         pos, dist = pos[near], dist[near]
     cols = PropertySpace.cols
     vals = np.zeros((len(pos), PropertySpace.n_cols))

@@ -82,7 +82,7 @@ def active_groups(active) -> list:
         return [(None, active)]
     if active.shape[0] == 1:
         return [(None, active[0])]
-    if active.shape[0] == 0 or (active == active[0]).all():
+    if active.shape[0] == 0 or np.count_nonzero(active != active[0]) == 0:
         return [(None, active[0] if active.shape[0] else np.zeros(active.shape[1], dtype=bool))]
     keys = active.astype(np.int64) @ (np.int64(1) << np.arange(active.shape[1], dtype=np.int64))
     uniq, inv = np.unique(keys, return_inverse=True)

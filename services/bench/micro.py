@@ -237,8 +237,8 @@ def micro_bench(repeat: int = 21, out=print) -> dict:
                            "floor_blocked_ms": fl_block * 1e3, "decision_over_floor": ratio,
                            "sense_ms": sense * 1e3, "world_step_ms": stp * 1e3, "rules": n_rules,
                            "cells": world.grid.n}
-        out(f"stimuli {stim.n:6d} ({n_rules} rules): ORG decision {dec * 1e3:7.2f} ms median, "
-            f"floor {fl * 1e3:6.2f} ms (decision/floor {ratio:4.1f}), "
+        out(f"stimuli {stim.n:6d} ({n_rules} rules): ORG decision {dec * 1e3:7.3f} ms median, "
+            f"floor {fl * 1e3:6.3f} ms (decision/floor {ratio:4.1f}), "
             f"world sense {sense * 1e3:6.2f} ms, world step {stp * 1e3:6.2f} ms")
     results["window"] = window_bench(repeat, out)
     return results
