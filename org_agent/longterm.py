@@ -31,6 +31,8 @@ __all__ = ["goal_from_stimulus", "static_goal", "longterm_reaction", "current_wa
            "GOAL_TYPE"]
 
 GOAL_TYPE = EXTERNAL | LONGTERM
+#: the first columns of POS, DIST and PROB
+_X, _D, _P = PropertySpace.cols(P.POS).start, PropertySpace.cols(P.DIST).start, PropertySpace.cols(P.PROB).start
 
 
 def goal_from_stimulus(batch: StimulusBatch, i: int, cell: int) -> MemoryObject:
@@ -91,8 +93,8 @@ def longterm_reaction(core: Core, space: PropertySpace, org_xy, internal_map: np
     # vessel, PROB the internal map's where the goal's cell is known (finite)
     items = [row.items[j] for j in goals]
     V = np.array([mo.condition.values for mo in items])  # (G, C), a copy
-    x, d, p = space.cols(P.POS).start, space.cols(P.DIST).start, space.cols(P.PROB).start
-    V[:, d] = np.hypot(V[:, x] - org_xy[0], V[:, x + 1] - org_xy[1])
+    x, d, p = _X, _D, _P
+    V[:, d] = np.hypot(V[:, x] - float(org_xy[0]), V[:, x + 1] - float(org_xy[1]))
     cells = np.array([mo.cell for mo in items])
     at = (cells >= 0).nonzero()[0]
     if at.size:
@@ -107,7 +109,8 @@ def longterm_reaction(core: Core, space: PropertySpace, org_xy, internal_map: np
     r = (core if rules is None else rules).react(batch)
     ddist, ok = r.effect(P.DDIST)
     keep = ok & (r.indicator >= min_m) & (r.indicator > 0)
-    trace = [(row.ids[goals[k]], float(r.indicator[k])) for k in keep.nonzero()[0]]
+    ind = r.indicator.tolist()  # Python floats
+    trace = [(row.ids[goals[k]], ind[k]) for k in keep.nonzero()[0].tolist()]
     if not np.count_nonzero(keep):
         return None, 0, trace
     v = dist_effect_to_velocity(space, org_xy, batch.values[keep][:, space.cols(P.POS)], ddist[keep, 0])

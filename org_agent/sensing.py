@@ -62,6 +62,10 @@ def stimulus_batch(stim, prob_scale: float = 1.0, area=None) -> StimulusBatch:
     return StimulusBatch(EXTERNAL | REACTIVE, active, vals)
 
 
+#: the active sets of sensed stimuli by (RxSS, EDGE), read-only (SensedBatch.groups)
+_ACTIVE_ROWS: dict = {}
+
+
 class SensedBatch:
     """The batch :func:`stimulus_batch` gives, without building its (S, C) values and
     (S, P) active matrices: the fuzzy core takes only the columns its rules use
@@ -153,23 +157,31 @@ class SensedBatch:
             lo[k], hi[k] = b
         return lo, hi
 
-    def _active_row(self, rxss: bool) -> np.ndarray:
-        a = np.zeros(N_PROPS, dtype=bool)
-        a[list(STIMULUS_PROPS)] = True
-        a[P.RXSS] = rxss
-        a[P.EDGE] = self._area is not None
+    def _active_row(self, rxss: bool, shared: bool = False) -> np.ndarray:
+        """The active set of a stimulus (with RxSS or not); ``shared``: one read-only
+        array per set, for the groups (a row's PropertyObject gets its own)."""
+        key = (rxss, self._area is not None)
+        a = _ACTIVE_ROWS.get(key) if shared else None
+        if a is None:
+            a = np.zeros(N_PROPS, dtype=bool)
+            a[list(STIMULUS_PROPS)] = True
+            a[P.RXSS] = rxss
+            a[P.EDGE] = self._area is not None
+            if shared:
+                a.setflags(write=False)
+                _ACTIVE_ROWS[key] = a
         return a
 
     def groups(self) -> list:
         g = self._groups
         if g is None:
             if not self._rx_any:
-                g = [(None, self._active_row(False))]
+                g = [(None, self._active_row(False, True))]
             elif np.count_nonzero(self._rx) == self.n:
-                g = [(None, self._active_row(True))]
+                g = [(None, self._active_row(True, True))]
             else:
-                g = [(np.flatnonzero(~self._rx), self._active_row(False)),
-                     (np.flatnonzero(self._rx), self._active_row(True))]
+                g = [(np.flatnonzero(~self._rx), self._active_row(False, True)),
+                     (np.flatnonzero(self._rx), self._active_row(True, True))]
             self._groups = g
         return g
 
@@ -251,8 +263,7 @@ def boundary_images(space: PropertySpace, org_xy) -> np.ndarray:
     The boundary sensed as a searcher on its far side (the method of images): a vessel
     at distance d from an edge sees its image at 2d, so the separation instincts keep it
     about half a sweep width inside, where its swath is not wasted beyond the edge."""
-    c = PropertySpace.cols(P.POS)
-    (x0, y0), (x1, y1) = space.lo[c][:2], space.hi[c][:2]
+    x0, y0, x1, y1 = area_of(space)  # Python floats: the same sums as the range's float64s
     x, y = float(org_xy[0]), float(org_xy[1])
     return np.array([[2 * x0 - x, y, 0.0], [2 * x1 - x, y, 0.0], [x, 2 * y0 - y, 0.0], [x, 2 * y1 - y, 0.0]])
 
