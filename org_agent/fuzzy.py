@@ -241,8 +241,11 @@ class MembershipPlan:
         r = np.maximum(np.maximum(np.abs(st.hi - V), np.abs(st.lo - V)), _TINY)
         A = np.where(st.gcols, st.sigma / (r * r), 0.0) * st.W  # (J, C')
         self.V, self.A, self.AV = V, A, A * V
+        # 2 A V: U (2 A V)^T is (2 U) (A V)^T bit for bit, since doubling is exact (each
+        # term's product is the same real number, so it rounds the same), one pass less
+        self.AV2 = 2.0 * self.AV
         self.c = (A * V * V).sum(axis=1)[None, :]
-        _freeze(V, A, self.AV, self.c)  # a plan is shared by content: read-only, built or patched
+        _freeze(V, A, self.AV, self.AV2, self.c)  # a plan is shared by content: read-only, built or patched
         if not self.all_gauss:
             self.o_V = V[:, st.other]
             _freeze(self.o_V)
@@ -284,8 +287,7 @@ class MembershipPlan:
         tmp, second = ws["tmp"][:n], ws["second"][:n]
         np.multiply(U, U, out=tmp)
         np.matmul(tmp, self.A.T, out=out)
-        np.multiply(U, 2.0, out=tmp)  # 2 U, as (2 U) @ (A V)^T in membership()
-        np.matmul(tmp, self.AV.T, out=second)
+        np.matmul(U, self.AV2.T, out=second)  # = (2 U) @ (A V)^T in membership()
         np.subtract(second, out, out=out)
         np.subtract(out, ws["c"][:n], out=out)
         if not self.all_gauss:
@@ -306,7 +308,7 @@ class MembershipPlan:
         """m (S, J) of a few inputs in one go: :meth:`m_block`'s operations without the
         scratch arrays and tiles (broadcasts cost nothing at this size)."""
         out = (U * U) @ self.A.T
-        out = np.subtract((U * 2.0) @ self.AV.T, out, out=out)
+        out = np.subtract(U @ self.AV2.T, out, out=out)  # (2 U) (A V)^T, as in m_block
         np.subtract(out, self.c, out=out)
         if not self.all_gauss:
             logc = _per_column_log(self.o_space, U[:, self.other], self.o_V, self.o_cols)

@@ -668,7 +668,7 @@ def test_a_rule_merged_on_its_properties_patches_react_s_plans(triangular):
         for key, v in row._eplans.items():
             for p in (v if isinstance(v, tuple) else (v,)):
                 arrays = ((p.E,) if isinstance(p, fuzzy.ReactionPlan) else
-                          (p.V, p.A, p.AV, p.c) if isinstance(p, fuzzy.MembershipPlan) and p.live else ())
+                          (p.V, p.A, p.AV, p.AV2, p.c) if isinstance(p, fuzzy.MembershipPlan) and p.live else ())
                 if arrays:
                     out[key] = tuple((a.flags.c_contiguous, a.flags.f_contiguous) for a in arrays)
         return out
@@ -697,7 +697,7 @@ def test_a_rule_merged_on_its_properties_patches_react_s_plans(triangular):
                      if isinstance(p, fuzzy.ReactionPlan) or isinstance(p, fuzzy.MembershipPlan) and p.live]
             assert {type(p) for p in plans} == {fuzzy.MembershipPlan, fuzzy.ReactionPlan}
             for p in plans:
-                arrays = (p.E,) if isinstance(p, fuzzy.ReactionPlan) else (p.V, p.A, p.AV, p.c)
+                arrays = (p.E,) if isinstance(p, fuzzy.ReactionPlan) else (p.V, p.A, p.AV, p.AV2, p.c)
                 arrays += () if isinstance(p, fuzzy.ReactionPlan) or p.all_gauss else (p.o_V,)
                 assert not any(a.flags.writeable for a in arrays)
             near = parse_rule(f"IF prob IS {0.38 + 0.01 * k:.2f} AND dtheta IS {62 + k} THEN ddist IS 0.25", space)
@@ -864,7 +864,7 @@ def test_plans_are_read_only_as_built():
     for got in plans:
         pl = got[0] if isinstance(got, tuple) else got
         arrays = (pl.cols, pl.E, pl.D) if isinstance(pl, fuzzy.ReactionPlan) else \
-            (pl.cols, pl.lo, pl.hi, pl.W, pl.A, pl.AV, pl.c, pl.pa, pl.V) if pl.live else ()
+            (pl.cols, pl.lo, pl.hi, pl.W, pl.A, pl.AV, pl.AV2, pl.c, pl.pa, pl.V) if pl.live else ()
         for a in arrays:
             assert not a.flags.writeable
 
