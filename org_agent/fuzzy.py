@@ -394,10 +394,16 @@ def react_small(mplan: MembershipPlan, rplan: ReactionPlan, U):
 
 
 def _indicator(mb, ind):
-    """The largest m_j of each row: column by column (max(axis=1) is slow on short rows)."""
+    """The largest m_j of each row (max(axis=1) is slow on short rows): from four clusters
+    on, over a transposed copy, whose reduction runs along contiguous rows; below, column
+    by column. A maximum is exact, so both give the same bits."""
     J = mb.shape[1]
     if J == 1:
         ind[:] = mb[:, 0]
+    elif J >= 4:
+        t = np.empty((J, mb.shape[0]))
+        np.copyto(t, mb.T)
+        np.maximum.reduce(t, axis=0, out=ind)
     else:
         np.maximum(mb[:, 0], mb[:, 1], out=ind)
         for j in range(2, J):
