@@ -24,7 +24,8 @@ def dist_effect_to_velocity(space: PropertySpace, org_xy, stim_pos, ddist) -> np
         u = d / n[:, None]
     else:
         u = np.divide(d, n[:, None], out=np.zeros(d.shape), where=n[:, None] > 0)
-    return u * (-np.asarray(ddist, dtype=float).reshape(-1) * space.range_hi(P.DDIST))[:, None]
+    # the magnitude -DIST' x hi: the sign on the scalar (negation is exact, so the same bits)
+    return u * (np.asarray(ddist, dtype=float).reshape(-1) * -space.range_hi(P.DDIST))[:, None]
 
 
 def attention_change(space: PropertySpace, current: int, dnum: float) -> int:

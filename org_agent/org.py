@@ -211,7 +211,7 @@ class Org:
         # without ranking, like long-term goals; their pushes add up. A waypoint of the
         # pattern may lie near the edge: the images wait while one is followed
         if self.spec.separation:
-            peers = peer_batch(space, org_xy, stim.others, self.spec.boundary_images and not following)
+            peers = peer_batch(space, org_xy, stim.others, self.spec.boundary_images and not following, self.area)
             if peers.n:
                 rp = self.core.react(peers)
                 dd, okp = rp.effect(P.DDIST)

@@ -257,23 +257,25 @@ def attention_focus(indicator: np.ndarray, n: int, finite: bool = False) -> np.n
     return cand[order][:n]
 
 
-def boundary_images(space: PropertySpace, org_xy) -> np.ndarray:
-    """(4, 3) the ORG's mirror images in the four edges of the area (the POS range).
+def boundary_images(space: PropertySpace, org_xy, area=None) -> np.ndarray:
+    """(4, 3) the ORG's mirror images in the four edges of the area (the POS range;
+    ``area``: :func:`area_of` it, if the caller keeps it).
 
     The boundary sensed as a searcher on its far side (the method of images): a vessel
     at distance d from an edge sees its image at 2d, so the separation instincts keep it
     about half a sweep width inside, where its swath is not wasted beyond the edge."""
-    x0, y0, x1, y1 = area_of(space)  # Python floats: the same sums as the range's float64s
+    x0, y0, x1, y1 = area_of(space) if area is None else area  # Python floats: the range's float64s' sums
     x, y = float(org_xy[0]), float(org_xy[1])
     return np.array([[2 * x0 - x, y, 0.0], [2 * x1 - x, y, 0.0], [x, 2 * y0 - y, 0.0], [x, 2 * y1 - y, 0.0]])
 
 
-def peer_batch(space: PropertySpace, org_xy, others, images: bool = True) -> StimulusBatch:
+def peer_batch(space: PropertySpace, org_xy, others, images: bool = True, area=None) -> StimulusBatch:
     """Other searchers within T_virtual as one batch of ``vessel`` stimuli (POS, DIST):
-    the other vessels ``others`` (K, 3) and, with ``images``, the ORG's boundary images."""
+    the other vessels ``others`` (K, 3) and, with ``images``, the ORG's boundary images
+    (in the edges of ``area``, :func:`area_of` the space unless given)."""
     pos = np.asarray(others, dtype=float).reshape(-1, 3)
     if images:  # (the images alone when no other vessel is near: the rows vstack gives)
-        im = boundary_images(space, org_xy)
+        im = boundary_images(space, org_xy, area)
         pos = np.vstack([pos, im]) if len(pos) else im
     dist = np.hypot(pos[:, 0] - org_xy[0], pos[:, 1] - org_xy[1])
     near = dist <= space.t_virtual
