@@ -218,8 +218,9 @@ class Row:
         plan = cache.get(key)
         if plan is None:
             cv, ca, types, _, _, _ = self.arrays()
-            sel = self.selection(effect_only, u_type)
-            cv, ca, types = cv[sel], ca[sel], types[sel]
+            if effect_only:  # LEARN's and RECALL's plans take every cluster, as the arrays hold them
+                sel = self.selection(effect_only, u_type)
+                cv, ca, types = cv[sel], ca[sel], types[sel]
 
             def build():
                 skey = key + (ca.tobytes(), types.tobytes())
