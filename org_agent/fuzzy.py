@@ -118,7 +118,10 @@ def membership(space: PropertySpace, u_vals, u_active, u_type: int, v_vals, v_ac
         return np.zeros((S, J))
     wcol = space.col_mask(common)  # (J, C): columns compared for each cluster
     cols = np.flatnonzero(wcol[alive].any(axis=0))
-    U = u_vals[:, cols]
+    # C-contiguous, as the fast path's inputs are: a gather over columns may come out in
+    # another layout, and with one cluster the matrix-vector product then sums in another
+    # order (the last bit differs)
+    U = np.ascontiguousarray(u_vals[:, cols])
     V = np.asarray(v_vals, dtype=float)[:, cols]
     W = wcol[:, cols] & alive[:, None]
     lo, hi = space.lo[cols], space.hi[cols]

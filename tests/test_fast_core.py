@@ -133,6 +133,30 @@ def test_react_bit_identical_to_reference(S, rxss, triangular):
     _same(core.react(SensedBatch(stim, 1.3)), ref)  # again, from the cached plans
 
 
+@pytest.mark.parametrize("J", [1, 2, 3, 4, 5, 7])
+@pytest.mark.parametrize("rxss", [False, True])
+def test_the_indicator_is_each_row_s_largest_strength_for_every_number_of_rules(J, rxss):
+    """The indicator takes the column-by-column path below four clusters with an effect
+    and a transposed copy from four on; for each count, in the fused blocks (one group)
+    and after memberships group by group (a second group, false targets), it is each
+    row's largest m_j (numpy's max over the reference's memberships), bit for bit. With
+    one cluster the reference gave other last bits until its stimulus matrix was made
+    C-contiguous like the fast path's (a gather over columns came out in another layout,
+    and the matrix-vector product summed in another order); the fast path was unchanged."""
+    rng = np.random.default_rng(100 + J + 50 * rxss)
+    space = _space()
+    core = Core(space, max_rt=J + 2, max_lt=4)
+    while sum(mo.effect is not None for mo in core.rows["rt"].items) < J:
+        core.learn(_random_rule(space, rng), 0)
+    assert sum(mo.effect is not None for mo in core.rows["rt"].items) == J
+    stim = _stimuli(space, rng, 3 * fuzzy.SMALL + 5, rxss=rxss)
+    ref = _reference_react(core, stimulus_batch(stim))
+    r = core.react(SensedBatch(stim))
+    _same(r, ref)
+    assert r.strengths.shape[1] == J and np.count_nonzero(r.indicator) > fuzzy.SMALL
+    assert r.indicator.tobytes() == np.max(ref[4], axis=1).tobytes()
+
+
 def test_blocks_start_aligned_and_never_one_row():
     for B in (fuzzy.BLOCK, 512, 256):
         for S in (1, 2, B, B + 1, B + 15, B + 16, 5 * B + 3):
