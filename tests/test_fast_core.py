@@ -371,10 +371,13 @@ def test_sensed_batch_is_stimulus_batch(returns):
                 ra, rb = a.row(i), b.row(i)
                 assert ra.values.tobytes() == rb.values.tobytes() and np.array_equal(ra.active, rb.active)
                 assert ra.type == rb.type == a.type
+                # a row is the caller's own object (the groups' active sets are shared, read-only)
+                ra.set(P.NUM_OBJECTS, 4.0)
+                assert ra.active[P.NUM_OBJECTS] and not a.row(i).active[P.NUM_OBJECTS]
             groups_a = [(None if r is None else list(r), list(act)) for r, act in a.groups()]
             groups_b = [(None if r is None else list(r), list(act)) for r, act in b.groups()]
             assert groups_a == groups_b and len(groups_a) == (2 if returns == "some" else 1)
-            assert all(act.dtype == bool for _, act in a.groups())
+            assert all(act.dtype == bool and not act.flags.writeable for _, act in a.groups())
             rx = bool(stim.rxss[0])
             assert groups_a[0][1][P.RXSS] == rx and groups_a[0][1][P.EDGE] == (area is not None)
     assert set(STIMULUS_PROPS) <= set(np.flatnonzero(a.active[0]))
