@@ -10,6 +10,8 @@ attention focus.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from org_agent.properties import EXTERNAL, N_PROPS, REACTIVE, VESSEL, P, PropertySpace
@@ -62,8 +64,16 @@ def stimulus_batch(stim, prob_scale: float = 1.0, area=None) -> StimulusBatch:
     return StimulusBatch(EXTERNAL | REACTIVE, active, vals)
 
 
-#: the active sets of sensed stimuli by (RxSS, EDGE), read-only (SensedBatch.groups)
-_ACTIVE_ROWS: dict = {}
+@functools.cache
+def _active_set(rxss: bool, edge: bool) -> np.ndarray:
+    """The active set of a sensed stimulus, with RxSS (a registered return) or not and
+    with EDGE or not: one read-only array per set, shared (a row's PropertyObject copies it)."""
+    a = np.zeros(N_PROPS, dtype=bool)
+    a[list(STIMULUS_PROPS)] = True
+    a[P.RXSS] = rxss
+    a[P.EDGE] = edge
+    a.setflags(write=False)
+    return a
 
 
 class SensedBatch:
@@ -157,31 +167,19 @@ class SensedBatch:
             lo[k], hi[k] = b
         return lo, hi
 
-    def _active_row(self, rxss: bool, shared: bool = False) -> np.ndarray:
-        """The active set of a stimulus (with RxSS or not); ``shared``: one read-only
-        array per set, for the groups (a row's PropertyObject gets its own)."""
-        key = (rxss, self._area is not None)
-        a = _ACTIVE_ROWS.get(key) if shared else None
-        if a is None:
-            a = np.zeros(N_PROPS, dtype=bool)
-            a[list(STIMULUS_PROPS)] = True
-            a[P.RXSS] = rxss
-            a[P.EDGE] = self._area is not None
-            if shared:
-                a.setflags(write=False)
-                _ACTIVE_ROWS[key] = a
-        return a
+    def _active_row(self, rxss: bool) -> np.ndarray:
+        return _active_set(bool(rxss), self._area is not None)
 
     def groups(self) -> list:
         g = self._groups
         if g is None:
             if not self._rx_any:
-                g = [(None, self._active_row(False, True))]
+                g = [(None, self._active_row(False))]
             elif np.count_nonzero(self._rx) == self.n:
-                g = [(None, self._active_row(True, True))]
+                g = [(None, self._active_row(True))]
             else:
-                g = [(np.flatnonzero(~self._rx), self._active_row(False, True)),
-                     (np.flatnonzero(self._rx), self._active_row(True, True))]
+                g = [(np.flatnonzero(~self._rx), self._active_row(False)),
+                     (np.flatnonzero(self._rx), self._active_row(True))]
             self._groups = g
         return g
 
@@ -217,7 +215,7 @@ class SensedBatch:
         values[cols(P.RXSS)] = self._rx[i]
         if self._area is not None:
             values[cols(P.EDGE)] = edge_distance(stim.pos[i:i + 1], self._area)[0]
-        return PropertyObject(self.type, self._active_row(bool(self._rx[i])), values)
+        return PropertyObject(self.type, self._active_row(self._rx[i]).copy(), values)
 
 
 def _bounds(src: np.ndarray) -> tuple:
