@@ -1,7 +1,8 @@
 """``orgsearch bench``: the ORG against the baselines and the bound on one scenario
 (``--scenario``) or on a declared suite of cases (``--suite [FILE]``), the decision and
 world-step timings (``--micro``), the services over Zenoh (``--system``), N hostile
-messages against a secured run (``--fuzz N``), K runs through one router (``--soak K``)."""
+messages against a secured run (``--fuzz N``), K runs through one router (``--soak K``),
+the best open-loop plan a search finds on one scenario (``--open-loop``)."""
 
 from __future__ import annotations
 
@@ -23,6 +24,13 @@ def add_subcommands(sub) -> None:
                    help="N random and mutated messages against a secured run: crashes, hangs, memory, summaries")
     p.add_argument("--soak", type=int, metavar="K", default=None,
                    help="K runs through one long-lived router: its RSS and open files after each")
+    p.add_argument("--open-loop", action="store_true",
+                   help="with --scenario: the best open-loop plan a search over the fleet's headings finds "
+                        "(a yardstick for t90 targets, not a planner)")
+    p.add_argument("--from", dest="from_run", default=None, metavar="RUN_DIR",
+                   help="open loop: also climb from this run folder's recorded moves (e.g. the ORG's)")
+    p.add_argument("--evals", type=int, default=None, metavar="N",
+                   help="open loop: plans tried by the hill climb after the straight rays (default 3000)")
     p.add_argument("--scenario", default=None)
     p.add_argument("--suite", nargs="?", const="default", default=None, metavar="FILE",
                    help="every planner on a suite of cases (default: the shipped suite)")
@@ -93,6 +101,10 @@ def cmd_bench(args) -> int:
 
             print(json.dumps(res, indent=1, default=str))
         return 0
+    if args.open_loop:
+        from services.bench.openloop import open_loop_cli
+
+        return open_loop_cli(args)
     if args.suite is not None:
         from services.bench.suite import SuiteError, suite_cli
 
