@@ -1,4 +1,5 @@
-"""``orgsearch bench --open-loop --scenario NAME|FILE``: the best open-loop plan a search finds.
+"""``orgsearch bench --open-loop --scenario NAME|FILE`` (or ``--from RUN_DIR``): the best
+open-loop plan a search finds.
 
 A yardstick beside the sweep-width bound, from the other side: the bound says what no
 planner can beat, this says what a planner who knew the whole world model in advance,
@@ -237,8 +238,8 @@ def open_loop_search(scenario, evals: int = 3000, seed: int = 0, block: int = 4,
     cols = plan.headings.shape[1]
     for _ in range(evals):
         G = plan.headings.copy()
-        reach = cols if best_t is None else min(cols, math.ceil(best_t / plan.block))
-        i, b = int(rng.integers(k)), int(rng.integers(reach))
+        live = cols if best_t is None else min(cols, math.ceil(best_t / plan.block))
+        i, b = int(rng.integers(k)), int(rng.integers(live))
         turn = rng.normal(0.0, sigma)
         if rng.random() < 0.5:
             G[i, b:] += turn

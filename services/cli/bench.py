@@ -25,7 +25,7 @@ def add_subcommands(sub) -> None:
     p.add_argument("--soak", type=int, metavar="K", default=None,
                    help="K runs through one long-lived router: its RSS and open files after each")
     p.add_argument("--open-loop", action="store_true",
-                   help="with --scenario: the best open-loop plan a search over the fleet's headings finds "
+                   help="with --scenario or --from: the best open-loop plan a search over the fleet's headings finds "
                         "(a yardstick for t90 targets, not a planner)")
     p.add_argument("--from", dest="from_run", default=None, metavar="RUN_DIR",
                    help="open loop: also climb from this run folder's recorded moves (e.g. the ORG's)")
