@@ -35,7 +35,7 @@ def _t90_of(sc, heading_of, depth):
     p0 = w.mean_p()
     for t in range(1, sc.run.iterations + 1):
         h = heading_of(t)
-        w.step({"v0": Move(velocity=(3 * w.step_m * math.cos(h), 3 * w.step_m * math.sin(h)), sonar_depth_m=depth)})
+        w.step({"v0": Move(velocity=(w.step_m * math.cos(h), w.step_m * math.sin(h)), sonar_depth_m=depth)})
         if w.mean_p() <= 0.1 * p0:
             return t
     return None
@@ -64,6 +64,7 @@ def test_on_a_corridor_the_search_sails_down_it():
     assert r["mean_p"][0] == pytest.approx(w.mean_p())
     assert r["mean_p"][t] <= 0.1 * r["mean_p"][0] < r["mean_p"][t - 1]
     assert r["evals"] == 1 + 2 * 72 + 60
+    assert len(r["mean_p"]) == len(r["paths"]) == sc.run.iterations + 1  # iterations 0 to the horizon
 
 
 def test_the_search_is_deterministic_by_seed():
@@ -149,5 +150,35 @@ def test_a_folder_that_is_not_a_run_is_refused(tmp_path):
         plan_from_run(tmp_path)
     (tmp_path / "scenario.json").write_text(_corridor(5).model_dump_json())
     (tmp_path / "trajectory.jsonl").write_text(json.dumps({"iteration": 1, "vessel": "v0", "position": [0, 0, 0]}) + "\n")
-    with pytest.raises(ValueError, match="no requested move"):
+    with pytest.raises(ValueError, match="records no requested move"):
         plan_from_run(tmp_path)
+    rows = [{"iteration": t, "vessel": "v0", "position": [0, 0, 0], "requested": [1.0, 0.0], "sonar_depth_m": 10.0}
+            for t in (1, 2, 4)]
+    (tmp_path / "trajectory.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    with pytest.raises(ValueError, match="no requested move of v0 at iteration 3"):
+        plan_from_run(tmp_path)
+
+
+def test_a_plan_for_another_fleet_is_refused():
+    from services.bench.openloop import play
+
+    sc = _corridor(5)
+    with pytest.raises(ValueError, match="the plan has 2 vessels, the world 1"):
+        play(World(sc), OpenLoopPlan([[0.0], [0.0]], 1), depth=10.0, horizon=5)
+    with pytest.raises(ValueError, match="the start plan has 2 vessels, the scenario 1"):
+        open_loop_search(sc, evals=0, start=OpenLoopPlan([[0.0], [0.0]], 1))
+    with pytest.raises(ValueError, match="reach has shape"):
+        OpenLoopPlan([[0.0, 1.0]], 1, reach=[[1.0]])
+
+
+def test_the_score_by_hand():
+    from services.bench.openloop import _score
+
+    # t90 at 3: one iteration sooner the mean was 0.2 of a 0.5 start, 0.4 of it:
+    # 3 + (0.4 - 0.1) / 0.9
+    assert _score(3, [0.5, 0.4, 0.2, 0.04], 10) == pytest.approx(3 + 0.3 / 0.9, abs=1e-12)
+    # never: the horizon + 1, and the last mean (0.45 of 0.5 is 0.9): 11 + 0.8 / 0.9
+    assert _score(None, [0.5] * 10 + [0.45], 10) == pytest.approx(11 + 0.8 / 0.9, abs=1e-12)
+    # a sooner t90 always scores lower, however near the later one came
+    assert _score(4, [0.5, 0.5, 0.5, 0.5, 0.0], 10) < _score(5, [0.5, 0.4, 0.3, 0.2, 0.0501, 0.0], 10)
+    assert _score(2, [0.0, 0.0, 0.0], 5) == 2.0  # nothing to find

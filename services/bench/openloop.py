@@ -8,8 +8,8 @@ centralised optimiser over the fleet's headings, used only to judge how much a t
 on t90 leaves to gain (docs/notes-search.md section 33).
 
 A plan gives each vessel one heading per block of ``block`` iterations; the move asks for
-three steps along it, so the environment filter (constant speed, inertia, stay inside)
-turns the vessel as fast as it allows, as for every planner. Every vessel sails at the
+one step along it, and the environment filter (inertia, stay inside) turns the vessel as
+it turns every planner's: it takes only a request's direction, v = (1 - w) s u + w v_prev. Every vessel sails at the
 sonar depth where the sweep width is widest (:func:`world.sweep.widest_sweep`). A plan is
 played on the world library from the scenario's start (its run seed) and scored by
 
@@ -56,8 +56,9 @@ __all__ = ["OpenLoopPlan", "plan_from_run", "open_loop_search", "play", "open_lo
 
 class OpenLoopPlan:
     """The fleet's headings (radians), one row per vessel (id order), one column per block;
-    optionally the length of each request (m; default three steps) and its sonar depth
-    (m; default the search's depth), both shaped as the headings."""
+    optionally the length of each request (m; default one step: the filter takes only its
+    direction, but a zero request keeps the vessel's heading) and its sonar depth (m;
+    default the search's depth), both shaped as the headings."""
 
     def __init__(self, headings, block: int, reach=None, depths=None):
         self.headings = np.asarray(headings, dtype=float)
@@ -128,7 +129,7 @@ def play(world, plan: OpenLoopPlan, depth: float, horizon: int, until_t90: bool 
     vids = sorted(world.active)
     if plan.headings.shape[0] != len(vids):
         raise ValueError(f"the plan has {plan.headings.shape[0]} vessels, the world {len(vids)}")
-    three = 3.0 * world.step_m
+    step = world.step_m
     p0 = world.mean_p()
     series = [p0]
     paths = [[tuple(world.vessels[v].position[:2]) for v in vids]]
@@ -138,7 +139,7 @@ def play(world, plan: OpenLoopPlan, depth: float, horizon: int, until_t90: bool 
         b = plan.column(t)
         for i, v in enumerate(vids):
             h = float(plan.headings[i, b])
-            reach = three if plan.reach is None else float(plan.reach[i, b])
+            reach = step if plan.reach is None else float(plan.reach[i, b])
             d = depth if plan.depths is None else float(plan.depths[i, b])
             moves[v] = Move(velocity=(reach * math.cos(h), reach * math.sin(h)), sonar_depth_m=d)
         world.step(moves)
