@@ -81,6 +81,16 @@ def test_a_plan_holds_its_last_block():
         OpenLoopPlan([[0.0]], block=0)
 
 
+def test_the_least_arguments_allowed_run():
+    r = open_loop_search(_corridor(1), evals=0, block=1, ray_step_deg=90.0)
+    assert r["evals"] == 1 + 2 * 4 and r["horizon"] == 1 and len(r["mean_p"]) == 2
+    assert len(r["best"]["headings_deg"][0]) == 1
+    with pytest.raises(ValueError, match="ray_step_deg"):
+        open_loop_search(_corridor(1), evals=0, ray_step_deg=90.5)
+    r = open_loop_search(_corridor(3), evals=1, block=2, ray_step_deg=0.5)
+    assert r["evals"] == 1 + 2 * 720 + 1 and len(r["best"]["headings_deg"][0]) == 2
+
+
 @pytest.mark.parametrize("kw, word", [({"evals": -1}, "evals"), ({"block": 0}, "block"),
                                        ({"ray_step_deg": 0.0}, "ray_step_deg"), ({"horizon": 0}, "horizon")])
 def test_bad_arguments_are_refused(kw, word):
@@ -139,8 +149,24 @@ def test_a_recorded_run_replays_to_its_own_path_and_t90(replay_run):
     # climbed from it: never later than the run, and the start's figures reported
     res = open_loop_search(sc, evals=20, seed=0, ray_step_deg=90.0, horizon=30, start=plan)
     assert res["start"]["t90"] == summary["t90"]
+    widest = widest_sweep(World(sc, build_sonar(sc))).sonar_depth_m
+    at_widest = OpenLoopPlan(plan.headings, 1, plan.reach, [[widest] * 30] * 3)
+    assert res["start"]["t90_widest_depth"] == play(World(sc, build_sonar(sc)), at_widest, -1.0, 30)[0]
+    scores = {"rays": res["rays"]["score"], "recorded": res["start"]["score"],
+              "widest depth": res["start"]["score_widest_depth"]}
+    assert res["start"]["climbed_from"] == min(scores, key=scores.get)
     assert res["best"]["t90"] is not None and res["best"]["t90"] <= summary["t90"]
-    assert res["best"]["score"] <= min(res["start"]["score"], res["start"]["score_widest_depth"], res["rays"]["score"])
+    assert res["best"]["score"] <= min(scores.values())
+    # what a person reads
+    from services.bench.openloop import format_result
+
+    text = format_result(res)
+    assert f"the recorded run replayed: t90 {summary['t90']}; at the widest depth {res['start']['t90_widest_depth']}" \
+        in text
+    assert f"best plan found:    t90 {res['best']['t90']}" in text
+    p0 = res["mean_p"][0]
+    assert f"one iteration sooner: {res['mean_p'][res['best']['t90'] - 1] / p0:.3f}" in text
+    assert f"10: {res['mean_p'][10] / p0:.3f}, 20: {res['mean_p'][20] / p0:.3f}, 25:" in text
 
 
 def test_a_folder_that_is_not_a_run_is_refused(tmp_path):
