@@ -178,11 +178,19 @@ def test_a_folder_that_is_not_a_run_is_refused(tmp_path):
     (tmp_path / "trajectory.jsonl").write_text(json.dumps({"iteration": 1, "vessel": "v0", "position": [0, 0, 0]}) + "\n")
     with pytest.raises(ValueError, match="records no requested move"):
         plan_from_run(tmp_path)
-    rows = [{"iteration": t, "vessel": "v0", "position": [0, 0, 0], "requested": [1.0, 0.0], "sonar_depth_m": 10.0}
-            for t in (1, 2, 4)]
+    rows = [{"iteration": t, "vessel": "v0", "position": [0, 0, 0], "requested": [3.0 * t, 4.0 * t],
+             "sonar_depth_m": 10.0 * t} for t in (1, 2, 4)]
     (tmp_path / "trajectory.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
     with pytest.raises(ValueError, match="no requested move of v0 at iteration 3"):
         plan_from_run(tmp_path)
+    # with iteration 3 too: each iteration's request and depth in its own column
+    rows.insert(2, {**rows[0], "iteration": 3, "requested": [0.0, -2.0], "sonar_depth_m": 50.0})
+    (tmp_path / "trajectory.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    sc, plan = plan_from_run(tmp_path)
+    assert sc.name == "corridor" and plan.block == 1
+    assert plan.headings[0].tolist() == pytest.approx([math.atan2(4, 3)] * 2 + [-math.pi / 2, math.atan2(4, 3)])
+    assert plan.reach[0].tolist() == pytest.approx([5.0, 10.0, 2.0, 20.0])
+    assert plan.depths[0].tolist() == [10.0, 20.0, 50.0, 40.0]
 
 
 def test_a_plan_for_another_fleet_is_refused():
@@ -195,6 +203,33 @@ def test_a_plan_for_another_fleet_is_refused():
         open_loop_search(sc, evals=0, start=OpenLoopPlan([[0.0], [0.0]], 1))
     with pytest.raises(ValueError, match="reach has shape"):
         OpenLoopPlan([[0.0, 1.0]], 1, reach=[[1.0]])
+    with pytest.raises(ValueError, match="depths has shape"):
+        OpenLoopPlan([[0.0, 1.0]], 1, depths=[[1.0]])
+
+
+def test_a_plan_keeps_its_requests_and_depths():
+    plan = OpenLoopPlan([[0.0, 1.0]], 1, reach=[[400.0, 0.0]], depths=[[10.0, 90.0]])
+    turned = plan.with_headings([[0.5, 1.5]])
+    assert turned.headings.tolist() == [[0.5, 1.5]] and plan.headings.tolist() == [[0.0, 1.0]]
+    assert turned.reach.tolist() == [[400.0, 0.0]] and turned.depths.tolist() == [[10.0, 90.0]]
+    d = turned.to_dict()
+    assert d["reach_m"] == [[400.0, 0.0]] and d["sonar_depths_m"] == [[10.0, 90.0]]
+    assert d["headings_deg"] == [[round(math.degrees(0.5), 3), round(math.degrees(1.5), 3)]]
+    assert set(OpenLoopPlan([[0.0]], 2).to_dict()) == {"block", "headings_deg"}
+
+
+def test_a_zero_request_keeps_the_heading_and_a_depth_is_asked_for():
+    from services.bench.openloop import play
+
+    sc = _corridor(2)  # the vessel starts heading north
+    w = World(sc)
+    # a request of length 0 east: the filter keeps the vessel's heading; then one east
+    _, _, paths = play(w, OpenLoopPlan([[0.0, 0.0]], 1, reach=[[0.0, 400.0]], depths=[[30.0, 70.0]]), 10.0, 2,
+                       until_t90=False)
+    (x0, y0), (x1, y1), (x2, y2) = paths[0][0], paths[1][0], paths[2][0]
+    assert x1 == pytest.approx(x0) and y1 > y0  # north
+    assert x2 > x1  # then east
+    assert w.vessels["v0"].sonar_depth_m == 70.0
 
 
 def test_the_score_by_hand():

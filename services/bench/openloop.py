@@ -153,9 +153,11 @@ def play(world, plan: OpenLoopPlan, depth: float, horizon: int, until_t90: bool 
 
 
 def _score(t90, series, horizon: int) -> float:
+    """The module docstring's score of a play: ``series`` runs from iteration 0 to t90, or
+    to the horizon if t90 is None."""
     p0 = series[0]
     t = horizon + 1 if t90 is None else t90
-    before = series[t - 1] if t - 1 < len(series) else series[-1]
+    before = series[t - 1]
     return t + (before / p0 - 0.1) / 0.9 if p0 > 0 else float(t)
 
 
