@@ -216,6 +216,9 @@ def test_a_plan_keeps_its_requests_and_depths():
     assert d["reach_m"] == [[400.0, 0.0]] and d["sonar_depths_m"] == [[10.0, 90.0]]
     assert d["headings_deg"] == [[round(math.degrees(0.5), 3), round(math.degrees(1.5), 3)]]
     assert set(OpenLoopPlan([[0.0]], 2).to_dict()) == {"block", "headings_deg"}
+    # whole numbers are taken as floats: a climb's turn is added in place
+    ints = OpenLoopPlan([[0, 1]], 1, reach=[[1, 2]], depths=[[10, 30]])
+    assert ints.headings.dtype == ints.reach.dtype == ints.depths.dtype == float
 
 
 def test_a_zero_request_keeps_the_heading_and_a_depth_is_asked_for():
