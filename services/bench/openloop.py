@@ -224,17 +224,14 @@ def open_loop_search(scenario, evals: int = 3000, seed: int = 0, block: int = 4,
     started = None
     if start is not None:
         widest = OpenLoopPlan(start.headings, start.block, start.reach, np.full_like(start.headings, depth))
-        for name, p in (("recorded", start), ("widest depth", widest)):
-            s, t = evaluate(p)
-            bar.update()
-            if started is None:
-                started = {"t90": t, "score": round(s, 6)}
-            else:
-                started["t90_widest_depth"], started["score_widest_depth"] = t, round(s, 6)
+        s_rec, t_rec = evaluate(start)
+        s_wide, t_wide = evaluate(widest)
+        bar.update(2)
+        started = {"t90": t_rec, "score": round(s_rec, 6), "t90_widest_depth": t_wide,
+                   "score_widest_depth": round(s_wide, 6), "climbed_from": "rays"}
+        for label, p, s, t in (("recorded", start, s_rec, t_rec), ("widest depth", widest, s_wide, t_wide)):
             if s < best:
-                plan, best, best_t = p, s, t
-        started["climbed_from"] = "rays" if plan.reach is None else \
-            ("recorded" if plan.depths is start.depths else "widest depth")
+                plan, best, best_t, started["climbed_from"] = p, s, t, label
     # 2. hill climb, turning headings before the current t90 (later ones change nothing)
     rng = np.random.default_rng(seed)
     sigma = math.radians(sigma_deg)
