@@ -330,3 +330,34 @@ def test_host_names_and_binding_rules():
     assert ViewServer(lambda: None, host="10.1.2.3").allowed == LOOPBACK_NAMES | {"10.1.2.3"}
     assert _loopback("127.0.0.1") and _loopback("::1") and _loopback("localhost")
     assert not _loopback("0.0.0.0") and not _loopback("10.1.2.3") and not _loopback("example.org")
+
+
+def test_a_broken_line_in_a_run_folder_is_named_by_each_reader(tmp_path, capsys, replay_run):
+    """One reader of a run folder's JSON lines (run_folder.read_jsonl) for the view, explain
+    and the open loop: a line that is not JSON is named by file and line, in each one's own
+    error, and a missing optional file is no rows."""
+    import shutil
+
+    from services.bench.openloop import plan_from_run
+    from services.cli import main
+    from services.runs.explain import ExplainError, explain_iteration
+    from services.runs.run_folder import read_jsonl
+
+    run = tmp_path / "run"
+    shutil.copytree(replay_run, run)
+    rows = (run / "trajectory.jsonl").read_text().splitlines()
+    assert len(read_jsonl(run / "trajectory.jsonl")) == len([r for r in rows if r.strip()]) > 3
+    rows[2] = rows[2][:-5]  # the third line cut short
+    (run / "trajectory.jsonl").write_text("\n".join(rows) + "\n")
+    want = f"{run / 'trajectory.jsonl'}: line 3 is not JSON"
+    with pytest.raises(ViewError, match="line 3 is not JSON"):
+        load_run_folder(run)
+    assert main(["view", str(run)]) == 2 and want in capsys.readouterr().err
+    with pytest.raises(ExplainError, match="line 3 is not JSON"):
+        explain_iteration(run, 5, "v0")
+    assert main(["explain", str(run), "--iteration", "5"]) == 2 and want in capsys.readouterr().err
+    with pytest.raises(ValueError, match="line 3 is not JSON"):
+        plan_from_run(run)
+    assert read_jsonl(run / "nothing.jsonl") == []
+    with pytest.raises(FileNotFoundError):
+        read_jsonl(run / "nothing.jsonl", missing_ok=False)

@@ -51,6 +51,8 @@ from pathlib import Path
 
 import numpy as np
 
+from services.runs.run_folder import read_jsonl
+
 __all__ = ["OpenLoopPlan", "plan_from_run", "open_loop_search", "play", "open_loop_cli"]
 
 
@@ -100,7 +102,7 @@ def plan_from_run(run_dir):
     run = Path(run_dir)
     try:
         sc = Scenario.model_validate_json((run / "scenario.json").read_text())
-        rows = [json.loads(line) for line in (run / "trajectory.jsonl").read_text().splitlines() if line.strip()]
+        rows = read_jsonl(run / "trajectory.jsonl", missing_ok=False)
     except (OSError, ValueError) as e:
         raise ValueError(f"{run}: not a run folder with scenario.json and trajectory.jsonl ({e})") from None
     vids = sorted(v.id for v in sc.vessels)

@@ -27,6 +27,8 @@ import math
 import re
 from pathlib import Path
 
+from services.runs.run_folder import read_jsonl
+
 __all__ = ["RuleContext", "parse_rule_text", "linguistic", "explain_rulebase", "explain_iteration",
            "explain_decision", "rulebase_at", "rulebase_from_rows", "ORIGINS", "ExplainError"]
 
@@ -205,12 +207,6 @@ def linguistic(rule: str, ctx: RuleContext | None = None) -> str:
 
 
 # -- run folders -----------------------------------------------------------------------
-def _read_jsonl(path: Path) -> list[dict]:
-    if not path.exists():
-        return []
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
-
-
 def _load(run: Path):
     if not (run / "summary.json").exists():
         raise ExplainError(f"{run} is not a run folder (no summary.json)")
@@ -283,7 +279,7 @@ def rulebase_from_rows(rows, vessel: str, iteration: int) -> dict[int, dict]:
 def rulebase_at(run_dir, vessel: str, iteration: int) -> dict[int, dict]:
     """{cluster id: rule base entry} of ``vessel`` as of the world clock ``iteration``
     (rulebase.jsonl replayed); empty if the run did not record it."""
-    return rulebase_from_rows(_read_jsonl(Path(run_dir) / "rulebase.jsonl"), vessel, iteration)
+    return rulebase_from_rows(read_jsonl(Path(run_dir) / "rulebase.jsonl", error=ExplainError), vessel, iteration)
 
 
 def explain_decision(d: dict, ctx: RuleContext, rules_at: dict[int, dict], final: list[dict] | None = None,
@@ -364,16 +360,16 @@ def explain_iteration(run_dir, iteration: int, vessel: str | None = None) -> str
     vessels = summary["vessels"]
     if vessel is not None and vessel not in vessels:
         raise ExplainError(f"no vessel {vessel!r} in this run; vessels: {', '.join(vessels)}")
-    rows = [r for r in _read_jsonl(run / "decisions.jsonl") if r["iteration"] == iteration
+    rows = [r for r in read_jsonl(run / "decisions.jsonl", error=ExplainError) if r["iteration"] == iteration
             and (vessel is None or r["vessel"] == vessel)]
     if not rows:
         if not (run / "decisions.jsonl").exists() or summary.get("planner", "org") != "org":
             raise ExplainError(f"{run}: planner {summary.get('planner')!r} records no decisions to explain")
         raise ExplainError(f"{run}: no decision recorded at iteration {iteration} "
                            f"(decisions run from 0 to {summary['iterations'] - 1})")
-    traj = {(r["vessel"], r["iteration"]): r for r in _read_jsonl(run / "trajectory.jsonl")}
+    traj = {(r["vessel"], r["iteration"]): r for r in read_jsonl(run / "trajectory.jsonl", error=ExplainError)}
     final = json.loads((run / "rulebase.json").read_text()) if (run / "rulebase.json").exists() else {}
-    rb_rows = _read_jsonl(run / "rulebase.jsonl")
+    rb_rows = read_jsonl(run / "rulebase.jsonl", error=ExplainError)
     out = []
     for d in rows:
         vid = d["vessel"]

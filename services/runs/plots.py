@@ -16,13 +16,15 @@ from pathlib import Path
 
 import numpy as np
 
+from services.runs.run_folder import read_jsonl
+
 __all__ = ["plot_run"]
 
 
 def _load(run: Path):
     summary = json.loads((run / "summary.json").read_text())
     scenario = json.loads((run / "scenario.json").read_text())
-    traj = [json.loads(line) for line in (run / "trajectory.jsonl").read_text().splitlines() if line]
+    traj = read_jsonl(run / "trajectory.jsonl", missing_ok=False)
     snaps = np.load(run / "snapshots.npz")
     return summary, scenario, traj, snaps
 
@@ -115,7 +117,7 @@ def plot_run(run_dir) -> list[Path]:
     fig.savefig(written[-1], dpi=90)
     plt.close(fig)
 
-    rules = [json.loads(line) for line in (run / "rules.jsonl").read_text().splitlines() if line]
+    rules = read_jsonl(run / "rules.jsonl", missing_ok=False)
     vids = summary["vessels"]
     fig, axes = plt.subplots(len(vids), 1, figsize=(8, 2.6 * len(vids) + 0.8), squeeze=False, constrained_layout=True)
     marks = {"created": ("o", "tab:green"), "merged": (".", "tab:blue"), "replaced": ("x", "tab:red"),

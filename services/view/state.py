@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from services.runs.explain import RuleContext, explain_decision, rulebase_from_rows
-from services.runs.run_folder import VIEW_FILE, first_iteration_below, quantize_map
+from services.runs.run_folder import VIEW_FILE, first_iteration_below, quantize_map, read_jsonl
 
 __all__ = ["ViewState", "ViewError", "load_run_folder"]
 
@@ -240,19 +240,6 @@ class ViewState:
 
 
 # -- replay ---------------------------------------------------------------------------
-def _jsonl(path: Path) -> list[dict]:
-    if not path.exists():
-        return []
-    out = []
-    for n, line in enumerate(path.read_text().splitlines(), 1):
-        if line.strip():
-            try:
-                out.append(json.loads(line))
-            except ValueError as e:
-                raise ViewError(f"{path}: line {n} is not JSON: {e}") from None
-    return out
-
-
 def load_run_folder(run_dir) -> ViewState:
     """A finished run folder as a ViewState (replay)."""
     run = Path(run_dir)
@@ -275,10 +262,10 @@ def load_run_folder(run_dir) -> ViewState:
     if not isinstance(series, list) or not series:
         raise ViewError(f"{run}/summary.json has no mean_p_by_iteration")
     n_it = len(series) - 1
-    traj = _jsonl(run / "trajectory.jsonl")
-    decisions = _jsonl(run / "decisions.jsonl")
-    rulebase = _jsonl(run / "rulebase.jsonl")
-    events = _jsonl(run / "events.jsonl")
+    traj = read_jsonl(run / "trajectory.jsonl", error=ViewError)
+    decisions = read_jsonl(run / "decisions.jsonl", error=ViewError)
+    rulebase = read_jsonl(run / "rulebase.jsonl", error=ViewError)
+    events = read_jsonl(run / "events.jsonl", error=ViewError)
     maps, start = _maps(run, st, n_it)
     by_t: dict[int, dict] = {}
     for r in traj:
