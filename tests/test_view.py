@@ -346,17 +346,21 @@ def test_a_broken_line_in_a_run_folder_is_named_by_each_reader(tmp_path, capsys,
     run = tmp_path / "run"
     shutil.copytree(replay_run, run)
     rows = (run / "trajectory.jsonl").read_text().splitlines()
-    assert len(read_jsonl(run / "trajectory.jsonl")) == len([r for r in rows if r.strip()]) > 3
-    rows[2] = rows[2][:-5]  # the third line cut short
+    n = len(rows)
+    rows.insert(1, "  ")  # a blank line is skipped, and counted in the line numbers
     (run / "trajectory.jsonl").write_text("\n".join(rows) + "\n")
-    want = f"{run / 'trajectory.jsonl'}: line 3 is not JSON"
-    with pytest.raises(ViewError, match="line 3 is not JSON"):
+    got = read_jsonl(run / "trajectory.jsonl")
+    assert len(got) == n > 3 and got[1] == json.loads(rows[2])
+    rows[3] = rows[3][:-5]  # the fourth line cut short
+    (run / "trajectory.jsonl").write_text("\n".join(rows) + "\n")
+    want = f"{run / 'trajectory.jsonl'}: line 4 is not JSON"
+    with pytest.raises(ViewError, match="line 4 is not JSON"):
         load_run_folder(run)
     assert main(["view", str(run)]) == 2 and want in capsys.readouterr().err
-    with pytest.raises(ExplainError, match="line 3 is not JSON"):
+    with pytest.raises(ExplainError, match="line 4 is not JSON"):
         explain_iteration(run, 5, "v0")
     assert main(["explain", str(run), "--iteration", "5"]) == 2 and want in capsys.readouterr().err
-    with pytest.raises(ValueError, match="line 3 is not JSON"):
+    with pytest.raises(ValueError, match="line 4 is not JSON"):
         plan_from_run(run)
     assert read_jsonl(run / "nothing.jsonl") == []
     with pytest.raises(FileNotFoundError):
