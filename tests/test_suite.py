@@ -148,6 +148,45 @@ def test_medians_ratios_censoring_and_geomean_on_known_numbers(tmp_path):
     assert geomean([2.0, 8.0]) == pytest.approx(4.0) and geomean([]) is None
 
 
+def test_geomeans_by_sonar_split_the_cases_by_the_swath_a_pass_clears():
+    """swath_share = W / (2 T_physical), from the bound's W and the scenario's T_physical:
+    at or above 0.98 the "full swath" group, below it "partial swath"; each group's
+    geometric means over its cases in the geomean, by hand."""
+    from services.bench.suite import FULL_SWATH, Suite, format_tables
+
+    # T_physical: paper-fig13 3 km, paper-fig15 and paper-fig16 6 km
+    cases = [Case("A", scenario="paper-fig15", seeds=[0]), Case("B", scenario="paper-fig13", seeds=[0]),
+             Case("C", scenario="paper-fig16", seeds=[0]), Case("D", scenario="paper-fig13", seeds=[0], in_geomean=False),
+             Case("E", scenario="paper-fig16", seeds=[0]), Case("F", scenario="paper-fig16", seeds=[0])]
+    width = {"A": 10764.0, "B": 5980.0, "C": 11880.0, "D": 5990.0, "E": None, "F": 11760.0}
+    t_org = {"A": 60, "B": 90, "C": 40, "D": 10, "E": 50, "F": 30}
+    t_lm = {"A": 80, "B": 60, "C": 50, "D": 90, "E": 100, "F": 40}
+    variants = {"org": Variant("org", "org"), "lawnmower": Variant("lawnmower", "lawnmower")}
+    results = []
+    for c in cases:
+        cd = c.to_dict()
+        results.append({"kind": "bound", "case": cd,
+                        "bound": {"t90": 20} if width[c.name] is None else {"t90": 20, "sweep_width_m": width[c.name]}})
+        results.append({"kind": "run", "case": cd, "planner": "lawnmower", "record": _rec(0, t_lm[c.name])})
+        results.append({"kind": "run", "case": cd, "planner": "org", "record": _rec(0, t_org[c.name])})
+    res = summarise(Suite("sonar", "", cases, variants, [50]), results)
+    by = {c["name"]: c for c in res["cases"]}
+    assert by["A"]["swath_share"] == pytest.approx(10764 / 12000) and by["A"]["sonar"] == "partial swath"
+    assert by["B"]["swath_share"] == pytest.approx(5980 / 6000) and by["B"]["sonar"] == "full swath"
+    assert by["C"]["swath_share"] == pytest.approx(0.99) and by["C"]["sonar"] == "full swath"
+    assert by["E"]["swath_share"] is None and by["E"]["sonar"] is None  # no W: in no group
+    assert by["F"]["sonar"] == "full swath" and FULL_SWATH == 0.98  # 11760 / 12000: on the line, in the group
+    g = res["geomean_by_sonar"]
+    assert g["full swath"]["cases"] == 3 and g["partial swath"]["cases"] == 1  # D is left out, as in the geomean
+    assert g["full swath"]["geomean"]["org/lawnmower"] == pytest.approx((90 / 60 * 40 / 50 * 30 / 40) ** (1 / 3))
+    assert g["partial swath"]["geomean"]["org/lawnmower"] == pytest.approx(60 / 80)
+    assert g["full swath"]["geomean"]["org/bound"] == pytest.approx((90 / 20 * 40 / 20 * 30 / 20) ** (1 / 3))
+    text = format_tables(res)
+    # (0.9)^(1/3) = 0.965; (13.5)^(1/3) = 2.381
+    assert "geomean, full swath (W / 2 T_physical >= 0.98; 3 cases): org/lawnmower 0.97, org/bound 2.38" in text
+    assert "geomean, partial swath (W / 2 T_physical < 0.98; 1 case): org/lawnmower 0.75, org/bound 3.00" in text
+
+
 def test_the_shipped_suite_declares_the_issue_cases():
     s = load_suite()
     names = [c.name for c in s.cases]

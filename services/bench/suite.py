@@ -29,6 +29,14 @@ is reported but left out), with the count of cases and of cases whose ratio invo
 censored median. ``comparisons`` are ratios across cases
 (e.g. the harbour fleet with ``map`` against ``none``).
 
+By sonar (``geomean_by_sonar``): the same geometric means over two groups of cases, by
+how much of its reach one pass clears, ``swath_share`` = W / (2 T_physical) with the
+bound's sweep width W. At 1 every ping in reach detects well (a cookie cutter): one pass
+clears its swath, and passes W apart are close to the best plan. Below it, Pd falls off
+inside the reach and water searched once is worth coming back to. The line is
+``FULL_SWATH`` (0.98): the scenarios here give 0.997 at T_physical 3 km, 0.95 at 5 km and
+0.90 at 6 km (docs/notes-search.md section 34).
+
 Outputs in OUT (default ``bench-suite``): ``suite.json`` (printed by ``--json``),
 ``suite.txt`` (the tables as printed), ``suite.png`` (t90 and mean time to detection of
 every planner relative to the lawnmower, per case) and ``curves.json`` (mean P_ND and
@@ -67,6 +75,10 @@ RATIOS = ("org/lawnmower", "org/hedac", "org/greedy", "org/bound", "org/org-nosp
           "org/org-nodepth", "org/lawnmower-widest", "org/hedac-widest", "hedac/lawnmower", "lawnmower/bound",
           "lawnmower-widest/bound")
 BASELINES = ("lawnmower", "hedac", "greedy")
+#: a case whose swath_share (W / 2 T_physical) is at least this is of the "full swath"
+#: group of ``geomean_by_sonar`` (module docstring)
+FULL_SWATH = 0.98
+SONAR_GROUPS = ("full swath", "partial swath")
 #: the moved starts, in order: unmoved, then 1 m east, north, west, south (metres)
 START_OFFSETS_M = ((0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0))
 
@@ -445,10 +457,13 @@ def summarise(suite: Suite, results: list[dict]) -> dict:
                 # a median that is a censored value makes the ratio a bound, not a figure
                 if any(p in runs and _median_is_censored(runs[p]) for p in (a, b)):
                     censored_ratios.append(name)
+        w = bound.get("sweep_width_m")
+        share = w / (2.0 * sc.sensing.t_physical_m) if w else None
         cases.append({
             "name": case.name, "scenario": sc.name, "random_seed": case.random_seed, "in_geomean": case.in_geomean,
             "agents": len(sc.vessels), "sharing": case.sharing, "seeds": case.seeds, "starts": case.starts,
-            "iterations": sc.run.iterations,
+            "iterations": sc.run.iterations, "swath_share": share,
+            "sonar": None if share is None else SONAR_GROUPS[0] if share >= FULL_SWATH else SONAR_GROUPS[1],
             "t90": t90, "t90_censored": cens, "t80": t80, "ratios": ratios, "ratios_censored": censored_ratios,
             "bound": bound, "pos": pos, "mean_time_to_detection": mttd, "path_km_per_vessel": path,
             "runs": {p: [{k: v for k, v in r.items() if k != "planner_params"} for r in rs] for p, rs in runs.items()},
@@ -462,6 +477,13 @@ def summarise(suite: Suite, results: list[dict]) -> dict:
             gm[name] = geomean(c["ratios"][name] for c in inside)
             gm_n[name] = len(inside)
             gm_cens[name] = sum(name in c["ratios_censored"] for c in inside)
+    by_sonar = {}
+    for group in SONAR_GROUPS:
+        inside = [c for c in cases if c["sonar"] == group and c["in_geomean"]]
+        ratios = {name: geomean(c["ratios"][name] for c in inside if name in c["ratios"]) for name in RATIOS
+                  if any(name in c["ratios"] for c in inside)}
+        if inside:
+            by_sonar[group] = {"cases": len(inside), "geomean": ratios}
     comps = []
     t_of = {(c["name"], p): v for c in cases for p, v in c["t90"].items()}
     for cmp in suite.comparisons:
@@ -471,7 +493,7 @@ def summarise(suite: Suite, results: list[dict]) -> dict:
     return {"suite": suite.path, "description": suite.description, "planners": list(suite.variants),
             "variants": {k: v.to_dict() for k, v in suite.variants.items()}, "marks": suite.marks,
             "cases": cases, "geomean": gm, "geomean_cases": gm_n, "geomean_censored_cases": gm_cens,
-            "comparisons": comps, "paired": paired(cases),
+            "geomean_by_sonar": by_sonar, "comparisons": comps, "paired": paired(cases),
             "censoring": "a run that never reaches t90 counts as its iterations + 1 (flagged, never dropped)"}
 
 
@@ -543,6 +565,11 @@ def format_tables(result: dict) -> str:
                 + [fmt(result["geomean"].get(r)) for r in ratio_cols])
     out += _table(head, rows)
     out.append("* a censored median on one side: the ratio is a bound, not a figure")
+    for group, g in result.get("geomean_by_sonar", {}).items():
+        rel = ">=" if group == SONAR_GROUPS[0] else "<"
+        figs = ", ".join(f"{r} {g['geomean'][r]:.2f}" for r in ratio_cols if g["geomean"].get(r) is not None)
+        n = g["cases"]
+        out.append(f"geomean, {group} (W / 2 T_physical {rel} {FULL_SWATH}; {n} case{'' if n == 1 else 's'}): {figs}")
     out.append("")
     over = "median over seeds" + (" x starts" if moved else "")
     out.append(f"mean time to detection (iterations; sum over t of 1 - POS(t) up to the horizon), {over}")
