@@ -341,7 +341,7 @@ def test_a_broken_line_in_a_run_folder_is_named_by_each_reader(tmp_path, capsys,
     from services.bench.openloop import plan_from_run
     from services.cli import main
     from services.runs.explain import ExplainError, explain_iteration
-    from services.runs.run_folder import read_jsonl
+    from services.runs.jsonl import read_jsonl
 
     run = tmp_path / "run"
     shutil.copytree(replay_run, run)

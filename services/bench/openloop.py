@@ -51,7 +51,7 @@ from pathlib import Path
 
 import numpy as np
 
-from services.runs.run_folder import read_jsonl
+from services.runs.jsonl import read_jsonl
 
 __all__ = ["OpenLoopPlan", "plan_from_run", "open_loop_search", "play", "open_loop_cli"]
 

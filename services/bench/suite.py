@@ -480,10 +480,10 @@ def summarise(suite: Suite, results: list[dict]) -> dict:
     by_sonar = {}
     for group in SONAR_GROUPS:
         inside = [c for c in cases if c["sonar"] == group and c["in_geomean"]]
-        ratios = {name: geomean(c["ratios"][name] for c in inside if name in c["ratios"]) for name in RATIOS
-                  if any(name in c["ratios"] for c in inside)}
+        means = {name: geomean(c["ratios"][name] for c in inside if name in c["ratios"]) for name in RATIOS
+                 if any(name in c["ratios"] for c in inside)}
         if inside:
-            by_sonar[group] = {"cases": len(inside), "geomean": ratios}
+            by_sonar[group] = {"cases": len(inside), "geomean": means}
     comps = []
     t_of = {(c["name"], p): v for c in cases for p, v in c["t90"].items()}
     for cmp in suite.comparisons:

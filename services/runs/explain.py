@@ -27,7 +27,7 @@ import math
 import re
 from pathlib import Path
 
-from services.runs.run_folder import read_jsonl
+from services.runs.jsonl import read_jsonl
 
 __all__ = ["RuleContext", "parse_rule_text", "linguistic", "explain_rulebase", "explain_iteration",
            "explain_decision", "rulebase_at", "rulebase_from_rows", "ORIGINS", "ExplainError"]

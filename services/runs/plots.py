@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from services.runs.run_folder import read_jsonl
+from services.runs.jsonl import read_jsonl
 
 __all__ = ["plot_run"]
 

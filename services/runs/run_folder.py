@@ -34,28 +34,10 @@ import numpy as np
 from world.measures import mean_time_to_detection
 
 __all__ = ["Recorder", "first_iteration_below", "path_metrics", "winner_properties", "scenario_area", "standard_json",
-           "quantize_map", "stop_reason", "read_jsonl", "VIEW_FILE"]
+           "quantize_map", "stop_reason", "VIEW_FILE"]
 
 #: the per-iteration map record of a run folder (``orgsearch view DIR``)
 VIEW_FILE = "view.npz"
-
-
-def read_jsonl(path, missing_ok: bool = True, error: type[ValueError] = ValueError) -> list[dict]:
-    """The records of one of a run folder's JSON-lines files, blank lines skipped. A
-    missing file is no records (``missing_ok``) or FileNotFoundError; a line that is not
-    JSON raises ``error`` (a ValueError: the caller's own, e.g. the view's) naming the
-    file and the line."""
-    path = Path(path)
-    if missing_ok and not path.exists():
-        return []
-    out = []
-    for n, line in enumerate(path.read_text().splitlines(), 1):
-        if line.strip():
-            try:
-                out.append(json.loads(line))
-            except ValueError as e:
-                raise error(f"{path}: line {n} is not JSON: {e}") from None
-    return out
 
 
 def quantize_map(p) -> np.ndarray:

@@ -29,7 +29,8 @@ from pathlib import Path
 import numpy as np
 
 from services.runs.explain import RuleContext, explain_decision, rulebase_from_rows
-from services.runs.run_folder import VIEW_FILE, first_iteration_below, quantize_map, read_jsonl
+from services.runs.jsonl import read_jsonl
+from services.runs.run_folder import VIEW_FILE, first_iteration_below, quantize_map
 
 __all__ = ["ViewState", "ViewError", "load_run_folder"]
 
