@@ -258,6 +258,27 @@ def test_the_held_out_suite_shares_no_case_with_the_shipped_one():
     seeds3 = [c.random_seed for c in held3.cases]
     assert seeds3 == list(range(47, 71))  # and so none of the others, nor the sweeps' 31-46
     assert not set(seeds3) & (set(seeds) | set(seeds2) | {c.random_seed for c in shipped.cases})
+    held4 = load_suite(Path(str(resources.files("services.bench").joinpath("heldout4.toml"))))
+    assert [c.random_seed for c in held4.cases] == list(range(71, 95))
+    full = load_suite(Path(str(resources.files("services.bench").joinpath("fullswath.toml"))))
+    seeds_f = [c.random_seed for c in full.cases]
+    assert len(seeds_f) == 22 and min(seeds_f) >= 95 and {"org", "lawnmower"} <= set(full.variants)
+
+
+def test_the_full_swath_set_holds_the_random_scenarios_with_a_3_km_reach_in_order():
+    """fullswath.toml: the first 22 random scenarios from seed 95 on whose T_physical is
+    3 km (the generator's full-swath sonars), found here from the generator itself."""
+    from importlib import resources
+
+    from world.scenario_random import random_scenario
+
+    full = load_suite(Path(str(resources.files("services.bench").joinpath("fullswath.toml"))))
+    want, s = [], 95
+    while len(want) < 22:
+        if random_scenario(s).sensing.t_physical_m == 3000.0:
+            want.append(s)
+        s += 1
+    assert [c.random_seed for c in full.cases] == want
 
 
 @pytest.mark.parametrize("body, match", [
