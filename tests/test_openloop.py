@@ -175,7 +175,8 @@ def test_a_folder_that_is_not_a_run_is_refused(tmp_path):
     with pytest.raises(ValueError, match="not a run folder"):
         plan_from_run(tmp_path)
     (tmp_path / "scenario.json").write_text(_corridor(5).model_dump_json())
-    (tmp_path / "trajectory.jsonl").write_text(json.dumps({"iteration": 1, "vessel": "v0", "position": [0, 0, 0]}) + "\n")
+    row = {"iteration": 1, "vessel": "v0", "position": [0, 0, 0]}
+    (tmp_path / "trajectory.jsonl").write_text(json.dumps(row) + "\n")
     with pytest.raises(ValueError, match="records no requested move"):
         plan_from_run(tmp_path)
     rows = [{"iteration": t, "vessel": "v0", "position": [0, 0, 0], "requested": [3.0 * t, 4.0 * t],

@@ -156,7 +156,8 @@ def test_geomeans_by_sonar_split_the_cases_by_the_swath_a_pass_clears():
 
     # T_physical: paper-fig13 3 km, paper-fig15 and paper-fig16 6 km
     cases = [Case("A", scenario="paper-fig15", seeds=[0]), Case("B", scenario="paper-fig13", seeds=[0]),
-             Case("C", scenario="paper-fig16", seeds=[0]), Case("D", scenario="paper-fig13", seeds=[0], in_geomean=False),
+             Case("C", scenario="paper-fig16", seeds=[0]),
+             Case("D", scenario="paper-fig13", seeds=[0], in_geomean=False),
              Case("E", scenario="paper-fig16", seeds=[0]), Case("F", scenario="paper-fig16", seeds=[0])]
     width = {"A": 10764.0, "B": 5980.0, "C": 11880.0, "D": 5990.0, "E": None, "F": 11760.0}
     t_org = {"A": 60, "B": 90, "C": 40, "D": 10, "E": 50, "F": 30}

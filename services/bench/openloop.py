@@ -9,11 +9,12 @@ on t90 leaves to gain (docs/notes-search.md section 33).
 
 A plan gives each vessel one heading per block of ``block`` iterations; the move asks for
 one step along it, and the environment filter (inertia, stay inside) turns the vessel as
-it turns every planner's: it takes only a request's direction, v = (1 - w) s u + w v_prev. Every vessel sails at the
-sonar depth where the sweep width is widest (:func:`world.sweep.widest_sweep`). A plan is
-played on the world library from the scenario's start (its run seed) and scored by
+it turns every planner's: it takes only a request's direction, v = (1 - w) s u + w v_prev.
+Every vessel sails at the sonar depth where the sweep width is widest
+(:func:`world.sweep.widest_sweep`). A plan is played on the world library from the
+scenario's start (its run seed) and scored by
 
-    score = t90 + (mean P_ND at t90 - 1 / initial mean P_ND - 0.1) / 0.9,
+    score = t90 + (P(t90 - 1) / P(0) - 0.1) / 0.9,   P(t) the mean P_ND after iteration t,
 
 t90 the first iteration with mean P_ND at most 0.1 of the initial (the horizon + 1 if
 none): lower is better, and within one t90 the score says how near the plan came to
@@ -272,16 +273,19 @@ def open_loop_search(scenario, evals: int = 3000, seed: int = 0, block: int = 4,
 def format_result(r: dict) -> str:
     p0 = r["mean_p"][0]
     t90 = r["best"]["t90"]
+
+    def t(x):  # a t90, or ">horizon" for a plan that never reached it
+        return x or f">{r['horizon']}"
+
     lines = [f"open loop {r['scenario']} x{r['agents']}: {r['evals']} plans played in {r['wall_s']:.1f} s "
              f"(sonar depth {r['sonar_depth_m']:g} m, the widest sweep)",
-             f"  best straight rays: t90 {r['rays']['t90'] or '>' + str(r['horizon'])}, "
+             f"  best straight rays: t90 {t(r['rays']['t90'])}, "
              f"headings {', '.join(f'{h:.0f}' for h in r['rays']['headings_deg'])} deg",
-             f"  best plan found:    t90 {t90 or '>' + str(r['horizon'])}"]
+             f"  best plan found:    t90 {t(t90)}"]
     if "start" in r:
         st = r["start"]
-        lines.insert(2, f"  the recorded run replayed: t90 {st['t90'] or '>' + str(r['horizon'])}; at the widest depth "
-                        f"{st['t90_widest_depth'] or '>' + str(r['horizon'])} (the climb started from: "
-                        f"{st['climbed_from']})")
+        lines.insert(2, f"  the recorded run replayed: t90 {t(st['t90'])}; at the widest depth "
+                        f"{t(st['t90_widest_depth'])} (the climb started from: {st['climbed_from']})")
     if t90 is not None and t90 > 1:
         lines.append(f"  its mean P_ND one iteration sooner: {r['mean_p'][t90 - 1] / p0:.3f} of the initial "
                      f"(t90 needs 0.100)")
