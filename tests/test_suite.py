@@ -282,6 +282,55 @@ def test_the_full_swath_set_holds_the_random_scenarios_with_a_3_km_reach_in_orde
     assert [c.random_seed for c in full.cases] == want
 
 
+def test_random_cases_replace_the_files_cases_with_fresh_scenarios(tmp_path):
+    """--random FROM:N: the seeds from FROM on, each with the suite's run seeds,
+    org_defaults and starts; with a reach, only the scenarios the generator gives that
+    T_physical (fullswath.toml's list, and the 3 km seeds from 175: 175, 178, 179, 180, 182)."""
+    from importlib import resources
+
+    from services.bench.suite import parse_random, random_cases
+
+    (tmp_path / "tiny.toml").write_text(TINY_SCENARIO)
+    f = tmp_path / "suite.toml"
+    f.write_text('seeds = [4, 7]\nstarts = 2\norg_defaults = ["org.instincts"]\nplanners = ["org", "lawnmower"]\n'
+                 '[[cases]]\nname = "tiny"\nscenario = "tiny.toml"\nseeds = [9]\n')
+    suite = load_suite(f)
+    cases = random_cases(suite, 40, 3)
+    assert [(c.name, c.random_seed) for c in cases] == [("random-40", 40), ("random-41", 41), ("random-42", 42)]
+    for c in cases:
+        assert (c.seeds, c.starts, c.defaults, c.planners, c.in_geomean) == ([4, 7], 2, ["org.instincts"], [], True)
+        assert suite.planners_of(c) == ["org", "lawnmower"]
+    assert [c.random_seed for c in random_cases(suite, 175, 5, 3000.0)] == [175, 178, 179, 180, 182]
+    full = load_suite(Path(str(resources.files("services.bench").joinpath("fullswath.toml"))))
+    assert [c.random_seed for c in random_cases(suite, 95, 22, 3000)] == [c.random_seed for c in full.cases]
+    assert parse_random("175:32") == (175, 32) and parse_random("0:1") == (0, 1)
+    for bad in ("5", "1:0", "x:3", "-1:2", "3:", ":3", "2:1.5"):
+        with pytest.raises(SuiteError, match="FROM:N"):
+            parse_random(bad)
+    with pytest.raises(SuiteError, match="3000, 5000, 6000"):
+        random_cases(suite, 0, 1, 4000.0)
+
+
+def test_bench_random_runs_the_fresh_scenarios_and_not_the_files(tmp_path, capsys):
+    from services.cli import main
+
+    f = _tiny_suite(tmp_path, planners=("lawnmower",))
+    # a comparison names the file's cases, which --random replaces
+    f.write_text(f.read_text() + '[[comparisons]]\nnumerator = "tiny:lawnmower"\ndenominator = "tiny:lawnmower"\n')
+    out = tmp_path / "out"
+    assert main(["bench", "--suite", str(f), "--random", "181:2", "--random-reach", "6000", "--out", str(out),
+                 "--json"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert [(c["name"], c["random_seed"], c["seeds"]) for c in res["cases"]] == [("random-181", 181, [0]),
+                                                                                ("random-185", 185, [0])]
+    assert all(c["t90"]["lawnmower"] is not None for c in res["cases"])
+    assert res["comparisons"] == []
+    assert main(["bench", "--suite", str(f), "--random-reach", "3000", "--out", str(tmp_path / "o2")]) == 2
+    assert "give --random too" in capsys.readouterr().err
+    assert main(["bench", "--suite", str(f), "--random", "12", "--out", str(tmp_path / "o3")]) == 2
+    assert "FROM:N" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize("body, match", [
     ('planners = ["org", "nobody"]\n[[cases]]\nname = "a"\nscenario = "paper-fig15"\n', "nobody"),
     ('[[cases]]\nname = "a"\n', "either `scenario` or `random_seed`"),

@@ -136,6 +136,11 @@ class Suite:
     variants: dict  # name -> Variant, in the suite's planner order
     marks: list
     comparisons: list = field(default_factory=list)
+    #: the suite's top-level run seeds, ``org_defaults`` and ``starts``: what a case that
+    #: does not say otherwise takes (cases built later, e.g. :func:`random_cases`, too)
+    seeds: list = field(default_factory=lambda: [0])
+    org_defaults: list = field(default_factory=list)
+    starts: int = 1
 
     def planners_of(self, case: Case) -> list:
         return [p for p in self.variants if not case.planners or p in case.planners]
@@ -241,7 +246,50 @@ def load_suite(path=None) -> Suite:
                                  f"got {cmp.get(side)!r}")
         comparisons.append({"name": cmp.get("name", f"{cmp['numerator']} / {cmp['denominator']}"),
                             "numerator": cmp["numerator"], "denominator": cmp["denominator"]})
-    return Suite(where, data.get("description", ""), cases, variants, list(marks), comparisons)
+    return Suite(where, data.get("description", ""), cases, variants, list(marks), comparisons, list(seeds),
+                 list(defaults), starts)
+
+
+#: the sonar reaches (T_physical, m) world.scenario_random draws from
+RANDOM_REACHES_M = (3000.0, 5000.0, 6000.0)
+#: how far :func:`random_cases` looks for scenarios with a given reach before giving up
+RANDOM_SCAN = 100_000
+
+
+def parse_random(spec: str) -> tuple[int, int]:
+    """``FROM:N`` (``--random``) as (first seed, number of scenarios)."""
+    first, _, n = str(spec).partition(":")
+    try:
+        first_i, n_i = int(first), int(n)  # no ":" leaves n empty, which is no number
+    except ValueError:
+        first_i = n_i = -1
+    if first_i < 0 or n_i < 1:
+        raise SuiteError(f"--random {spec!r}: give FROM:N, the first random-scenario seed (>= 0) and how many "
+                         "scenarios (>= 1), e.g. 175:32")
+    return first_i, n_i
+
+
+def random_cases(suite: Suite, first: int, n: int, reach_m: float | None = None) -> list:
+    """The suite's cases replaced by ``n`` random hot-spot scenarios
+    (:func:`world.scenario_random.random_scenario`): the seeds from ``first`` on, or with
+    ``reach_m`` the first ``n`` of them whose T_physical is ``reach_m``. Each takes the
+    suite's run seeds, ``org_defaults``, ``starts`` and every planner: scenarios no choice
+    has seen, for judging a change beside the declared sets."""
+    from world.scenario_random import random_scenario
+
+    if reach_m is not None and float(reach_m) not in RANDOM_REACHES_M:
+        raise SuiteError(f"--random-reach {reach_m:g}: random scenarios have T_physical "
+                         f"{', '.join(f'{r:g}' for r in RANDOM_REACHES_M)} m")
+    seeds, s = [], int(first)
+    while len(seeds) < n:
+        if reach_m is not None and s - first >= RANDOM_SCAN:
+            raise SuiteError(f"--random-reach {reach_m:g}: only {len(seeds)} of {n} scenarios with that reach "
+                             f"among seeds {first}-{s - 1}")
+        if reach_m is None or random_scenario(s).sensing.t_physical_m == float(reach_m):
+            seeds.append(s)
+        s += 1
+    return [Case(f"random-{s}", random_seed=s, seeds=list(suite.seeds), base_dir=str(Path(suite.path).parent),
+                 defaults=list(suite.org_defaults), starts=suite.starts) for s in seeds]
 
 
 def _check_starts(n, where: str) -> int:
@@ -739,10 +787,17 @@ def _run_key(r: dict) -> str:
 
 def suite_cli(args) -> int:
     """``orgsearch bench --suite [FILE] [--out DIR] [--json] [--jobs N] [--keep-runs]
-    [--cases A,B] [--planners P,Q] [--seeds 0,1] [--starts N]``."""
+    [--cases A,B] [--planners P,Q] [--seeds 0,1] [--starts N] [--random FROM:N
+    [--random-reach M]]``."""
     split = lambda s: [x.strip() for x in s.split(",") if x.strip()] if s else None
     path = None if args.suite in (None, "default") else args.suite
     suite = load_suite(path)
+    if getattr(args, "random", None):
+        first, n = parse_random(args.random)
+        suite.cases = random_cases(suite, first, n, getattr(args, "random_reach", None))  # (run_suite drops
+        # the file's comparisons: they name its cases)
+    elif getattr(args, "random_reach", None) is not None:
+        raise SuiteError("--random-reach picks among the scenarios of --random FROM:N; give --random too")
     out = Path(args.out) if args.out else Path("bench-suite")
     seeds = [int(s) for s in split(args.seeds)] if getattr(args, "seeds", None) else None
     result = run_suite(suite, out, jobs=args.jobs, progress=not args.json, keep_runs=args.keep_runs,

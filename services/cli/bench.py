@@ -39,6 +39,11 @@ def add_subcommands(sub) -> None:
     p.add_argument("--cases", default=None, help="suite: only these cases (comma-separated names)")
     p.add_argument("--planners", default=None, help="suite: only these planners (comma-separated)")
     p.add_argument("--seeds", default=None, help="suite: these run seeds for every case (comma-separated)")
+    p.add_argument("--random", default=None, metavar="FROM:N",
+                   help="suite: instead of the file's cases, N random scenarios from seed FROM on (the file's "
+                        "planners, variants and run seeds), to judge a change on scenarios no choice has seen")
+    p.add_argument("--random-reach", type=float, default=None, metavar="M",
+                   help="suite, with --random: only random scenarios with this T_physical (3000, 5000 or 6000 m)")
     p.add_argument("--starts", type=int, default=None, metavar="N",
                    help="suite: N runs per planner and seed, the unmoved start and starts moved 1 m (1-5)")
     p.add_argument("--agents", type=int, default=None)
