@@ -325,6 +325,7 @@ def test_bench_random_runs_the_fresh_scenarios_and_not_the_files(tmp_path, capsy
                                                                                 ("random-185", 185, [0])]
     assert all(c["t90"]["lawnmower"] is not None for c in res["cases"])
     assert res["comparisons"] == []
+    assert res["description"].endswith("[cases: --random 181:2 --random-reach 6000, seeds 181, 185]")
     assert main(["bench", "--suite", str(f), "--random-reach", "3000", "--out", str(tmp_path / "o2")]) == 2
     assert "give --random too" in capsys.readouterr().err
     assert main(["bench", "--suite", str(f), "--random", "12", "--out", str(tmp_path / "o3")]) == 2

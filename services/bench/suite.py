@@ -793,9 +793,13 @@ def suite_cli(args) -> int:
     path = None if args.suite in (None, "default") else args.suite
     suite = load_suite(path)
     if getattr(args, "random", None):
+        # the file's cases give way (run_suite then drops its comparisons, which name them)
         first, n = parse_random(args.random)
-        suite.cases = random_cases(suite, first, n, getattr(args, "random_reach", None))  # (run_suite drops
-        # the file's comparisons: they name its cases)
+        reach = getattr(args, "random_reach", None)
+        suite.cases = random_cases(suite, first, n, reach)
+        suite.description = (f"{suite.description} [cases: --random {first}:{n}"
+                             f"{f' --random-reach {reach:g}' if reach is not None else ''}, seeds "
+                             f"{', '.join(str(c.random_seed) for c in suite.cases)}]").strip()
     elif getattr(args, "random_reach", None) is not None:
         raise SuiteError("--random-reach picks among the scenarios of --random FROM:N; give --random too")
     out = Path(args.out) if args.out else Path("bench-suite")
