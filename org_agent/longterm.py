@@ -28,7 +28,7 @@ from org_agent.properties import EXTERNAL, LONGTERM, P, PropertySpace
 from org_agent.symbols import MemoryObject, PropertyObject, StimulusBatch
 
 __all__ = ["goal_from_stimulus", "static_goal", "longterm_reaction", "current_waypoint", "reach_waypoints",
-           "GOAL_TYPE"]
+           "recall_goal", "GOAL_TYPE"]
 
 GOAL_TYPE = EXTERNAL | LONGTERM
 #: the first columns of POS, DIST and PROB
@@ -45,6 +45,48 @@ def goal_from_stimulus(batch: StimulusBatch, i: int, cell: int) -> MemoryObject:
     for p in (P.POS, P.PROB, P.DIST):
         cond.set(p, values[PropertySpace.cols(p)])
     return MemoryObject(cond, None, origin="goal", cell=int(cell))
+
+
+def recall_goal(internal_map: np.ndarray, shape, cell_pos: np.ndarray, org_xy, t_virtual: float, reach: int,
+                scale: float, best_sensed: float, returns_seen: np.ndarray | None = None) -> MemoryObject | None:
+    """The water an idle ORG recalls as its dynamic goal, or None.
+
+    Of the cells the ORG remembers (``internal_map`` finite, (nx, ny, nz) ``shape``, flat
+    in x, y, depth order) beyond ``t_virtual`` of ``org_xy`` and with no registered
+    return seen (``returns_seen``), take the column whose (2 reach + 1)^2 columns around
+    it hold the most remembered P_ND (the mass a pass there could reduce; ``reach`` is
+    T_physical in columns), the nearest such column among equals (then the lowest index),
+    and in it the most probable cell. Its PROB is its P_ND times ``scale``; a goal no
+    richer than ``best_sensed`` (the best PROB sensed beyond T_physical) is not recalled.
+    The goal holds POS, PROB and DIST (capped at ``t_virtual``, the top of DIST's range)."""
+    nx, ny, nz = (int(v) for v in shape)
+    m = np.asarray(internal_map, dtype=float)
+    d = np.hypot(cell_pos[:, 0] - float(org_xy[0]), cell_pos[:, 1] - float(org_xy[1]))
+    known = np.isfinite(m)
+    if returns_seen is not None:
+        known &= ~np.asarray(returns_seen, dtype=bool)
+    cand = np.where(known & (d > t_virtual), m, 0.0)  # NaN-free
+    col_best = cand.reshape(nx * ny, nz).max(axis=1)
+    if not np.count_nonzero(col_best > 0):
+        return None
+    held = np.where(known, m, 0.0).reshape(nx, ny, nz).sum(axis=2)
+    c = np.zeros((nx + 1, ny + 1))
+    c[1:, 1:] = held.cumsum(0).cumsum(1)
+    r = max(0, int(reach))
+    x0, x1 = np.clip(np.arange(nx) - r, 0, nx), np.clip(np.arange(nx) + r + 1, 0, nx)
+    y0, y1 = np.clip(np.arange(ny) - r, 0, ny), np.clip(np.arange(ny) + r + 1, 0, ny)
+    mass = (c[x1][:, y1] - c[x0][:, y1] - c[x1][:, y0] + c[x0][:, y0]).ravel()
+    mass = np.where(col_best > 0, mass, -1.0)
+    top = np.flatnonzero(mass >= mass.max() * (1.0 - 1e-9))  # equal masses, whatever the box sums' rounding
+    col_d = d.reshape(nx * ny, nz)[top, 0]
+    k = int(top[np.lexsort((top, col_d))[0]])
+    i = k * nz + int(cand[k * nz:(k + 1) * nz].argmax())
+    p = min(float(cand[i]) * float(scale), 1.0)
+    if p <= best_sensed:
+        return None
+    cond = PropertyObject(GOAL_TYPE).set(P.POS, np.asarray(cell_pos[i], dtype=float)).set(P.PROB, p)
+    cond.set(P.DIST, min(float(d[i]), float(t_virtual)))
+    return MemoryObject(cond, None, origin="goal", label="recalled from the internal map", cell=i)
 
 
 def static_goal(xyz, prob: float = 1.0) -> MemoryObject:

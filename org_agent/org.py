@@ -3,7 +3,9 @@
 1. Sense: every stimulus within T_virtual REACTs; the top N by membership indicator are
    the attention focus; their effects become velocities and are averaged.
 2. Long-term: the dynamic goal is learned, the goals react and their reaction is
-   averaged with the reactive one (or drives alone when fewer than MinRtStimuli react).
+   averaged with the reactive one (or drives alone when fewer than MinRtStimuli react,
+   or when nothing sensed is worth reacting to: then the goal is far water recalled from
+   the internal map, org.recall_below).
 3. Decision: self-reflection, then the move goes to the world; :meth:`Org.observe`
    learns from what the environment filter made of it.
 
@@ -19,13 +21,15 @@ import numpy as np
 
 from org_agent.action import attention_change, dist_effect_to_velocity, mean
 from org_agent.decision import constraint_rule, internal_longterm, self_reflect
-from org_agent.longterm import current_waypoint, goal_from_stimulus, longterm_reaction, reach_waypoints, static_goal
+from org_agent.longterm import (current_waypoint, goal_from_stimulus, longterm_reaction, reach_waypoints, recall_goal,
+                               static_goal)
 from org_agent.memory import Core
 from org_agent.properties import EXTERNAL, INTERNAL, LONGTERM, REACTIVE, P, PropertySpace
 from org_agent.rules import parse_rule, rule_text
 from org_agent.sensing import PEER_TYPE, SensedBatch, area_of, attention_focus, peer_batch
 from org_agent.symbols import PropertyObject
 from schemas.scenario import SEED_LONGTERM_RULE, Scenario
+from world.grid import Grid
 from world.physics import Move, VesselState
 
 __all__ = ["Org", "Decision"]
@@ -61,6 +65,10 @@ class _ScaledMap:
 
     def __getitem__(self, i):
         return self.map[i] * self.scale
+
+
+#: the idle ORG's rules are numbered from here, apart from the main memory's clusters
+IDLE_CLUSTER_IDS = 1_000_000
 
 
 def _learn_rules(core: Core, texts, obj_type: int, origin: str) -> None:
@@ -107,6 +115,7 @@ class Org:
         if o.idle_longterm_rules:
             self.idle_core = Core(space, 1, len(o.idle_longterm_rules), o.expansion_threshold, o.expansion_decay,
                                   o.variant)
+            self.idle_core.next_id = IDLE_CLUSTER_IDS  # ids of their own: the rule base and explain tell them apart
             _learn_rules(self.idle_core, o.idle_longterm_rules, EXTERNAL | LONGTERM, "rule")
         self.num_objects = o.num_objects
         #: the sonar depth the ORG asks for (its SNR_DEPTH, an internal parameter that
@@ -115,6 +124,13 @@ class Org:
         self.prob: float | None = None
         self.dprob = 0.0
         self.internal_map = np.full(n_cells, np.nan)
+        #: the cells where a return was registered (RxSS) when last sensed: a recalled goal
+        #: is never one of them (their P_ND no ping reduces)
+        self.returns_seen = np.zeros(n_cells, dtype=bool)
+        grid = Grid.from_spec(scenario.grid)
+        self._grid_shape = grid.shape
+        self._cell_pos = grid.positions() if grid.n == n_cells else None  # what recall_goal reads
+        self._reach_cols = int(round(space.t_physical / grid.cell_x))
         self.iteration = 0
         self.v_prev = np.zeros(2)
         self.pending: tuple | None = None
@@ -148,6 +164,7 @@ class Org:
             self.dprob = 0.0 if self.prob is None else p - self.prob
             self.prob = p
             self.internal_map[stim.idx] = stim.prob
+            self.returns_seen[stim.idx] = np.asarray(stim.rxss, dtype=bool)
 
         # 1. sense and attend
         scale = 1.0
@@ -173,6 +190,13 @@ class Org:
             if np.count_nonzero(okn[win]):
                 self.num_objects = attention_change(space, self.num_objects, float(mean(dnum[win][okn[win], 0])))
 
+        # an ORG whose best winner that is not a registered return fires below recall_below
+        # has nothing worth reacting to: it is idle, and recalls far water as its goal
+        recall = False
+        if self.spec.recall_below > 0 and self.spec.dynamic_lt_goals and win.size:
+            real = win[~np.asarray(stim.rxss, dtype=bool)[win]]
+            recall = bool(real.size == 0 or indicator[real[0]] < self.spec.recall_below)
+
         # 2. long-term goals: the best-ranked stimulus beyond T_physical joins the list
         if self.spec.dynamic_lt_goals and stim.n:
             # the largest indicator beyond T_physical, the lowest index among equals (the
@@ -187,14 +211,19 @@ class Org:
             if self.spec.goals_skip_returns:
                 far[np.asarray(stim.rxss, dtype=bool)] = 0.0
             best = int(far.argmax())
-            if far[best] > 0:
+            recalled = recall_goal(self.internal_map, self._grid_shape, self._cell_pos, org_xy, space.t_virtual,
+                                   self._reach_cols, scale, float(far[best]), self.returns_seen) \
+                if recall and self._cell_pos is not None else None
+            if recalled is not None:
+                self.core.learn(recalled, self.iteration)
+            elif far[best] > 0:
                 goal = goal_from_stimulus(batch, int(best), int(stim.idx[best]))
                 ev = self.core.learn(goal, self.iteration)
                 if self.spec.share_goals and ev.get("event") in ("created", "replaced"):
                     self.fresh_goals.append(goal)  # offered to the fleet with the fresh rules
         reach_waypoints(self.core, org_xy, self.spec.waypoint_radius_m)
         following = current_waypoint(self.core) is not None
-        idle = n_reacting < self.spec.min_rt_stimuli and not following
+        idle = (n_reacting < self.spec.min_rt_stimuli or recall) and not following
         v_lt, n_goals, lt_trace = longterm_reaction(self.core, space, org_xy, _ScaledMap(self.internal_map, scale),
                                                     self.spec.lt_min_membership,
                                                     self.idle_core if idle else None)
@@ -312,7 +341,8 @@ class Org:
 
     def to_state(self) -> dict:
         return {"knowledge": self.knowledge(), "prob": self.prob, "dprob": self.dprob,
-                "internal_map": self.internal_map.copy(), "iteration": self.iteration,
+                "internal_map": self.internal_map.copy(), "returns_seen": self.returns_seen.copy(),
+                "iteration": self.iteration,
                 "speculations": self.speculations, "alternates_adopted": self.alternates_adopted,
                 "vessel_id": self.vessel_id, "vessel_index": self.vessel_index, "seed": self.seed,
                 "sweep_width_m": self.space.sweep_width}
@@ -322,6 +352,9 @@ class Org:
         self.prob = state["prob"]
         self.dprob = float(state["dprob"])
         self.internal_map = np.asarray(state["internal_map"], dtype=float).copy()
+        seen = state.get("returns_seen")  # (a state from before it was kept: none seen)
+        self.returns_seen = np.zeros(self.internal_map.size, dtype=bool) if seen is None else \
+            np.asarray(seen, dtype=bool).copy()
         self.iteration = int(state["iteration"])
         self.speculations = int(state["speculations"])
         self.alternates_adopted = int(state["alternates_adopted"])

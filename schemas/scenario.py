@@ -294,8 +294,15 @@ class OrgSpec(_Model):
     #: ``min_firing`` or more (no desirable stimulus in range), the remembered goals react
     #: to these rules instead of ``longterm_rules`` (the seed, VI.C.1: the long-term list
     #: "keeps the ORG reacting ... when no desirable stimulus is within sensor range");
-    #: empty: the same rules always
-    idle_longterm_rules: list[str] = []
+    #: empty: the same rules always. The default is the seed's distance-free rule, so a
+    #: goal however far draws an idle ORG (the designer's rule reaches about 10 km at most)
+    idle_longterm_rules: list[str] = [SEED_LONGTERM_RULE]
+    #: an ORG with nothing worth reacting to recalls far water: while the best winner that
+    #: is not a registered return fires below this, it is idle, and its dynamic goal is
+    #: the water it remembers beyond T_virtual (its internal map) where a pass would find
+    #: the most P_ND (:func:`org_agent.longterm.recall_goal`); 0: off (docs/notes-search.md
+    #: section 35: random-64's and random-177's stalls)
+    recall_below: float = Field(0.02, ge=0, le=1)
     #: with ``map+rules``: each new dynamic long-term goal (VI.C.1) is offered to the other
     #: vessels with the fresh rules, and they LEARN it into their long-term rows
     share_goals: bool = False

@@ -138,6 +138,9 @@ def org_state(scenario, world, state, vid: str, stim=None, reference_org=None):
     if org.internal_map.shape != (world.grid.n,):
         raise Invalid("schema", f"ORG state: internal map of shape {org.internal_map.shape}, the grid has "
                                 f"{world.grid.n} cells")
+    if org.returns_seen.shape != (world.grid.n,):
+        raise Invalid("schema", f"ORG state: registered returns of shape {org.returns_seen.shape}, the grid has "
+                                f"{world.grid.n} cells")
     ref = _reference_po(reference_org) if reference_org is not None else None
     for name, row in org.core.rows.items():
         for slot, mo in enumerate(row.items):

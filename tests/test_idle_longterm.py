@@ -50,9 +50,10 @@ def test_an_idle_org_sails_for_a_remembered_goal_however_far():
 
 
 def test_without_idle_rules_the_far_goal_does_not_attract():
-    """The same ORG without idle rules: the designer's rule cannot reach the goal (m 0),
-    nothing reacts, and the ORG keeps its velocity (north)."""
-    sc = _scenario(0.01)
+    """The same ORG without idle rules (the default is the seed's rule): the designer's
+    rule cannot reach the goal (m 0), nothing reacts, and the ORG keeps its velocity
+    (north)."""
+    sc = _scenario(0.01, idle_longterm_rules=[])
     w, org = _with_far_goal(sc)
     stim = w.sense("v0")
     d = org.decide(stim)
@@ -91,7 +92,8 @@ def test_the_idle_rules_are_in_the_rule_base_apart():
     idle = [r["rule"] for r in org.rule_base() if r["row"] == "lt-idle"]
     # the seed's rule as the rule base prints it: large_pos is PROB 1, large_neg -1
     assert idle == ["external longterm: IF prob IS 1 THEN ddist IS -1 INTENT dprob IS -1"]
-    w, org = _with_far_goal(_scenario(0.7))
+    assert [r["cluster"] for r in org.rule_base() if r["row"] == "lt-idle"] == [1_000_001]  # ids of their own
+    w, org = _with_far_goal(_scenario(0.7, idle_longterm_rules=[]))
     assert not [r for r in org.rule_base() if r["row"] == "lt-idle"]
 
 

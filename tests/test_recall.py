@@ -1,0 +1,160 @@
+"""An idle ORG recalls far water (schemas.scenario ``recall_below``; docs/notes-search.md
+section 35). While the best winner that is not a registered return fires below
+``recall_below``, the ORG has nothing worth reacting to: its dynamic goal is the water its
+internal map remembers beyond T_virtual where a pass would find the most P_ND, and its
+goals react to the idle rules (the seed's distance-free rule) alone. Positions and masses
+below are worked out by hand."""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from org_agent.factory import make_org
+from org_agent.longterm import recall_goal
+from org_agent.properties import P
+from schemas.scenario import Scenario
+from world.world import World
+
+
+def _cells(nx, ny, depths):
+    """(n, 3) cell centres of 1 km columns, flat in x, y, depth order."""
+    x, y, z = np.meshgrid((np.arange(nx) + 0.5) * 1000.0, (np.arange(ny) + 0.5) * 1000.0, -np.asarray(depths),
+                          indexing="ij")
+    return np.stack([x.ravel(), y.ravel(), z.ravel()], axis=1)
+
+
+def _flat(ix, iy, iz, ny=10, nz=2):
+    return (ix * ny + iy) * nz + iz
+
+
+def test_recall_takes_the_column_with_the_most_p_nd_within_reach_beyond_t_virtual():
+    """A 10 x 10 km area, 2 depths, the vessel at (0.5, 0.5) km, T_virtual 3 km, reach 1
+    column (3 x 3 columns summed). Cleared water (0) but for: one cell of 0.9 at column
+    (9, 0); a 3 x 3 block of 0.5 at columns 6-8 x 6-8 (both depths), 0.6 at the deeper cell
+    of its centre (7, 7): mass there 17 x 0.5 + 0.6 = 9.1, at the single cell's column only
+    0.9; a registered return of 1.0 at (5, 0); unknown water at (0, 9), (1, 9); rich water
+    0.95 within T_virtual at (1, 1)."""
+    pos = _cells(10, 10, [30.0, 70.0])
+    m = np.zeros(200)
+    m[_flat(9, 0, 0)] = 0.9
+    for ix in range(6, 9):
+        for iy in range(6, 9):
+            m[_flat(ix, iy, 0)] = m[_flat(ix, iy, 1)] = 0.5
+    m[_flat(7, 7, 1)] = 0.6
+    seen = np.zeros(200, dtype=bool)
+    m[_flat(5, 0, 0)], seen[_flat(5, 0, 0)] = 1.0, True
+    m[[_flat(0, 9, 0), _flat(1, 9, 1)]] = np.nan
+    m[_flat(1, 1, 0)] = 0.95
+    g = recall_goal(m, (10, 10, 2), pos, (500.0, 500.0), 3000.0, 1, 1.5, 0.2, seen)
+    assert g.cell == _flat(7, 7, 1) and g.origin == "goal" and "recalled" in g.label
+    assert g.condition.get(P.POS) == pytest.approx([7500.0, 7500.0, -70.0])
+    assert g.condition.get(P.PROB) == pytest.approx(0.6 * 1.5)
+    assert g.condition.get(P.DIST) == pytest.approx(3000.0)  # 9.9 km, capped at the top of DIST's range
+    # no richer than the best sensed beyond T_physical: not recalled
+    assert recall_goal(m, (10, 10, 2), pos, (500.0, 500.0), 3000.0, 1, 1.5, 0.9, seen) is None
+    assert recall_goal(m, (10, 10, 2), pos, (500.0, 500.0), 3000.0, 1, 1.5, 0.89, seen).cell == _flat(7, 7, 1)
+    # the same block again, nearer (columns 6-8 x 1-3, 7.3 km off against 9.9): equal mass,
+    # the nearer is taken
+    for ix in range(6, 9):
+        for iy in range(1, 4):
+            m[_flat(ix, iy, 0)] = m[_flat(ix, iy, 1)] = 0.5
+    m[_flat(7, 2, 1)] = 0.6
+    assert recall_goal(m, (10, 10, 2), pos, (500.0, 500.0), 3000.0, 1, 1.5, 0.2, seen).cell == _flat(7, 2, 1)
+    # the registered return alone: never recalled, unless no record of returns is given
+    m2 = np.where(seen, m, 0.0)
+    assert recall_goal(m2, (10, 10, 2), pos, (500.0, 500.0), 3000.0, 1, 1.0, 0.0, seen) is None
+    assert recall_goal(m2, (10, 10, 2), pos, (500.0, 500.0), 3000.0, 1, 1.0, 0.0, None).cell == _flat(5, 0, 0)
+    # nothing remembered beyond T_virtual: nothing recalled
+    assert recall_goal(np.where(np.hypot(pos[:, 0] - 500, pos[:, 1] - 500) > 3000, np.nan, 0.7), (10, 10, 2), pos,
+                       (500.0, 500.0), 3000.0, 1, 1.0, 0.0) is None
+
+
+def _scenario(**org):
+    org = {"boundary_images": False, **org}
+    return Scenario.model_validate({
+        "grid": {"size_m": [40000.0, 16000.0, 195.0], "prior": 0.01},
+        "sensing": {"t_physical_m": 3000.0, "t_virtual_m": 16000.0}, "org": org,
+        "speculation": {"enabled": False},
+        "vessels": [{"id": "v0", "start_m": [8000.0, 8200.0, 0.0], "heading_deg": 90.0}]})
+
+
+def _remembering(sc):
+    """The ORG, its internal map holding a 4 x 4 km block of P_ND 0.5 at x 30-34 km,
+    y 6-10 km (every depth), 22 km and more east, beyond T_virtual; unknown elsewhere."""
+    w = World(sc)
+    org = make_org(sc, w, "v0")
+    g = w.grid
+    for ix in range(30, 34):
+        for iy in range(6, 10):
+            org.internal_map[[(ix * g.ny + iy) * g.nz + iz for iz in range(g.nz)]] = 0.5
+    return w, org, g
+
+
+def _bearing(v):
+    return math.degrees(math.atan2(v[1], v[0]))
+
+
+def test_an_org_with_nothing_to_react_to_heads_for_the_water_it_remembers():
+    """Sensed water holds 0.01, 0.02 relative to the top remembered (0.5): it fires at most
+    exp(-5 x 0.98^2) = 0.0082 < 0.02, so the ORG is idle. Every column of the block has
+    the whole block within reach (3 columns each way); the nearest to (8, 8.2) km is
+    (30, 8), centre (30.5, 8.5) km, PROB 0.5 x 2 = 1. The seed's rule gives it m 1, and
+    the ORG heads for it alone: bearing atan2(0.3, 22.5) = 0.764 deg."""
+    assert math.exp(-5.0 * 0.98 ** 2) < 0.02
+    w, org, g = _remembering(_scenario())
+    d = org.decide(w.sense("v0"))
+    assert d.prob_scale == pytest.approx(2.0) and d.winner_indicator[0] < 0.02
+    goals = [mo for mo in org.core.rows["lt"].items if mo.origin == "goal"]
+    assert len(goals) == 1 and goals[0].cell == (30 * g.ny + 8) * g.nz
+    assert goals[0].condition.get(P.POS)[:2] == pytest.approx([30500.0, 8500.0])
+    assert d.lt_goals == 1 and [m for _, m in d.lt_trace] == pytest.approx([1.0])
+    assert _bearing(d.intended) == pytest.approx(math.degrees(math.atan2(300.0, 22500.0)), abs=1e-6)
+    assert np.hypot(*d.intended) == pytest.approx(w.step_m)
+
+
+def test_without_recall_the_remembered_water_does_not_draw_it():
+    """recall_below 0: the same ORG takes its goal from what it senses (the best beyond
+    T_physical, 16 km at most) and reacts to its winners; nothing heads for the block."""
+    w, org, g = _remembering(_scenario(recall_below=0.0))
+    d = org.decide(w.sense("v0"))
+    assert not any(mo.origin == "goal" and mo.cell >= 30 * g.ny * g.nz for mo in org.core.rows["lt"].items)
+    assert abs(_bearing(d.intended) - 0.764) > 5.0
+
+
+def test_a_registered_return_firing_strongly_does_not_hold_an_idle_org():
+    """One sensed cell 3.5 km east holds the top P_ND (0.5: PROB 1) and fires far above
+    0.02. As a registered return (a false target) it does not count: the ORG recalls the
+    block and heads for it as above. As real water it is what the ORG reacts to."""
+    w, org, g = _remembering(_scenario())
+    stim = w.sense("v0")
+    i = int(np.argmin(np.hypot(stim.pos[:, 0] - 11500.0, stim.pos[:, 1] - 8500.0) + 1e3 * (stim.pos[:, 2] != -30.0)))
+    prob, rx = stim.prob.copy(), np.asarray(stim.rxss, dtype=bool).copy()
+    prob[i], rx[i] = 0.5, True
+    d = org.decide(dataclasses.replace(stim, prob=prob, rxss=rx))
+    assert d.winners[0] == stim.idx[i] and d.winner_indicator[0] > 0.5 and d.winner_indicator[1] < 0.02
+    assert org.returns_seen[stim.idx[i]] and org.returns_seen.sum() == 1
+    assert _bearing(d.intended) == pytest.approx(math.degrees(math.atan2(300.0, 22500.0)), abs=1e-6)
+    # with an attention of one the return is the only winner: no real winner at all
+    w, org, g = _remembering(_scenario(num_objects=1))
+    d = org.decide(dataclasses.replace(stim, prob=prob, rxss=rx))
+    assert d.winners.tolist() == [stim.idx[i]]
+    assert _bearing(d.intended) == pytest.approx(math.degrees(math.atan2(300.0, 22500.0)), abs=1e-6)
+    w, org, g = _remembering(_scenario())
+    rx[i] = False
+    d = org.decide(dataclasses.replace(stim, prob=prob, rxss=rx))
+    assert d.winners[0] == stim.idx[i] and not org.returns_seen.any()
+    assert not any(mo.origin == "goal" and mo.cell >= 30 * g.ny * g.nz for mo in org.core.rows["lt"].items)
+
+
+def test_the_returns_seen_travel_with_the_org_state():
+    from org_agent.factory import org_from_state
+
+    w, org, g = _remembering(_scenario())
+    org.returns_seen[[3, 77]] = True
+    back = org_from_state(org.scenario, w, org.to_state())
+    assert back.returns_seen.dtype == bool and np.flatnonzero(back.returns_seen).tolist() == [3, 77]
+    old = org.to_state()
+    del old["returns_seen"]  # a state from before they were kept: none seen
+    assert not org_from_state(org.scenario, w, old).returns_seen.any()
