@@ -33,7 +33,7 @@ def test_recall_takes_the_column_with_the_most_p_nd_within_reach_beyond_t_virtua
     """A 10 x 10 km area, 2 depths, the vessel at (0.5, 0.5) km, T_virtual 3 km, reach 1
     column (3 x 3 columns summed). Cleared water (0) but for: one cell of 0.9 at column
     (9, 0); a 3 x 3 block of 0.5 at columns 6-8 x 6-8 (both depths), 0.6 at the deeper cell
-    of its centre (7, 7): mass there 17 x 0.5 + 0.6 = 9.1, at the single cell's column only
+    of its centre (7, 7): mass there 17 x 0.5 + 0.625 = 9.125, at the single cell's column only
     0.9; a registered return of 1.0 at (5, 0); unknown water at (0, 9), (1, 9); rich water
     0.95 within T_virtual at (1, 1)."""
     pos = _cells(10, 10, [30.0, 70.0])
@@ -42,7 +42,7 @@ def test_recall_takes_the_column_with_the_most_p_nd_within_reach_beyond_t_virtua
     for ix in range(6, 9):
         for iy in range(6, 9):
             m[_flat(ix, iy, 0)] = m[_flat(ix, iy, 1)] = 0.5
-    m[_flat(7, 7, 1)] = 0.6
+    m[_flat(7, 7, 1)] = 0.625
     seen = np.zeros(200, dtype=bool)
     m[_flat(5, 0, 0)], seen[_flat(5, 0, 0)] = 1.0, True
     m[[_flat(0, 9, 0), _flat(1, 9, 1)]] = np.nan
@@ -50,17 +50,17 @@ def test_recall_takes_the_column_with_the_most_p_nd_within_reach_beyond_t_virtua
     g = recall_goal(m, (10, 10, 2), pos, (500.0, 500.0), 3000.0, 1, 1.5, 0.2, seen)
     assert g.cell == _flat(7, 7, 1) and g.origin == "goal" and "recalled" in g.label
     assert g.condition.get(P.POS) == pytest.approx([7500.0, 7500.0, -70.0])
-    assert g.condition.get(P.PROB) == pytest.approx(0.6 * 1.5)
+    assert g.condition.get(P.PROB) == 0.9375  # 0.625 x 1.5, exact in binary
     assert g.condition.get(P.DIST) == pytest.approx(3000.0)  # 9.9 km, capped at the top of DIST's range
     # no richer than the best sensed beyond T_physical: not recalled
-    assert recall_goal(m, (10, 10, 2), pos, (500.0, 500.0), 3000.0, 1, 1.5, 0.9, seen) is None
-    assert recall_goal(m, (10, 10, 2), pos, (500.0, 500.0), 3000.0, 1, 1.5, 0.89, seen).cell == _flat(7, 7, 1)
+    assert recall_goal(m, (10, 10, 2), pos, (500.0, 500.0), 3000.0, 1, 1.5, 0.9375, seen) is None
+    assert recall_goal(m, (10, 10, 2), pos, (500.0, 500.0), 3000.0, 1, 1.5, 0.9374, seen).cell == _flat(7, 7, 1)
     # the same block again, nearer (columns 6-8 x 1-3, 7.3 km off against 9.9): equal mass,
     # the nearer is taken
     for ix in range(6, 9):
         for iy in range(1, 4):
             m[_flat(ix, iy, 0)] = m[_flat(ix, iy, 1)] = 0.5
-    m[_flat(7, 2, 1)] = 0.6
+    m[_flat(7, 2, 1)] = 0.625
     assert recall_goal(m, (10, 10, 2), pos, (500.0, 500.0), 3000.0, 1, 1.5, 0.2, seen).cell == _flat(7, 2, 1)
     # the registered return alone: never recalled, unless no record of returns is given
     m2 = np.where(seen, m, 0.0)
@@ -80,15 +80,19 @@ def _scenario(**org):
         "vessels": [{"id": "v0", "start_m": [8000.0, 8200.0, 0.0], "heading_deg": 90.0}]})
 
 
-def _remembering(sc):
-    """The ORG, its internal map holding a 4 x 4 km block of P_ND 0.5 at x 30-34 km,
-    y 6-10 km (every depth), 22 km and more east, beyond T_virtual; unknown elsewhere."""
+def _remembering(sc, block=True):
+    """The ORG, its internal map holding a 4 x 4 km block of P_ND 0.4 at x 30-34 km,
+    y 6-10 km (every depth), 22 km and more east, beyond T_virtual, and one column of 0.5
+    at (36.5, 2.5) km, richer than any of the block's columns but far less than the block
+    within reach of it (3 columns each way); unknown elsewhere."""
     w = World(sc)
     org = make_org(sc, w, "v0")
     g = w.grid
+    col = lambda ix, iy: [(ix * g.ny + iy) * g.nz + iz for iz in range(g.nz)]
     for ix in range(30, 34):
         for iy in range(6, 10):
-            org.internal_map[[(ix * g.ny + iy) * g.nz + iz for iz in range(g.nz)]] = 0.5
+            org.internal_map[col(ix, iy)] = 0.4 if block else np.nan
+    org.internal_map[col(36, 2)] = 0.5
     return w, org, g
 
 
@@ -99,9 +103,11 @@ def _bearing(v):
 def test_an_org_with_nothing_to_react_to_heads_for_the_water_it_remembers():
     """Sensed water holds 0.01, 0.02 relative to the top remembered (0.5): it fires at most
     exp(-5 x 0.98^2) = 0.0082 < 0.02, so the ORG is idle. Every column of the block has
-    the whole block within reach (3 columns each way); the nearest to (8, 8.2) km is
-    (30, 8), centre (30.5, 8.5) km, PROB 0.5 x 2 = 1. The seed's rule gives it m 1, and
-    the ORG heads for it alone: bearing atan2(0.3, 22.5) = 0.764 deg."""
+    the whole block within reach (3 columns each way: 16 x 4 x 0.4 = 25.6 against 2.0 at
+    the single column); the nearest to (8, 8.2) km is (30, 8), centre (30.5, 8.5) km,
+    PROB 0.4 x 2 = 0.8. The seed's rule gives it exp(-5 x 0.2^2) = 0.819, and the ORG heads
+    for it alone: bearing atan2(0.3, 22.5) = 0.764 deg. With the block forgotten, the
+    single column is what it recalls."""
     assert math.exp(-5.0 * 0.98 ** 2) < 0.02
     w, org, g = _remembering(_scenario())
     d = org.decide(w.sense("v0"))
@@ -109,9 +115,21 @@ def test_an_org_with_nothing_to_react_to_heads_for_the_water_it_remembers():
     goals = [mo for mo in org.core.rows["lt"].items if mo.origin == "goal"]
     assert len(goals) == 1 and goals[0].cell == (30 * g.ny + 8) * g.nz
     assert goals[0].condition.get(P.POS)[:2] == pytest.approx([30500.0, 8500.0])
-    assert d.lt_goals == 1 and [m for _, m in d.lt_trace] == pytest.approx([1.0])
+    assert d.lt_goals == 1 and [m for _, m in d.lt_trace] == pytest.approx([math.exp(-5.0 * 0.2 ** 2)])
     assert _bearing(d.intended) == pytest.approx(math.degrees(math.atan2(300.0, 22500.0)), abs=1e-6)
     assert np.hypot(*d.intended) == pytest.approx(w.step_m)
+
+
+def test_the_recalled_water_is_the_single_column_when_the_block_is_forgotten():
+    w, org, g = _remembering(_scenario(), block=False)
+    org.decide(w.sense("v0"))
+    goals = [mo for mo in org.core.rows["lt"].items if mo.origin == "goal"]
+    assert len(goals) == 1 and goals[0].cell == (36 * g.ny + 2) * g.nz
+    # a registered return seen there is never recalled: the ORG takes what it senses
+    w, org, g = _remembering(_scenario(), block=False)
+    org.returns_seen[(36 * g.ny + 2) * g.nz:(36 * g.ny + 3) * g.nz] = True
+    org.decide(w.sense("v0"))
+    assert not any(mo.origin == "goal" and mo.cell >= 30 * g.ny * g.nz for mo in org.core.rows["lt"].items)
 
 
 def test_without_recall_the_remembered_water_does_not_draw_it():
