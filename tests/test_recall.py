@@ -176,3 +176,27 @@ def test_the_returns_seen_travel_with_the_org_state():
     old = org.to_state()
     del old["returns_seen"]  # a state from before they were kept: none seen
     assert not org_from_state(org.scenario, w, old).returns_seen.any()
+
+
+def test_recall_goal_on_a_row_of_columns_worked_by_hand():
+    """Eight 1 km columns in a row (y 0.5 km), two depths, the vessel at x 4.5 km,
+    T_virtual 2.5 km: columns 0, 1 and 7 (4, 3 and 3 km off) are beyond it. P_ND by
+    column (depth 0, depth 1): 0 (0.3, 0.3), 1 (0.5, 0), 4 (0.9, 0.9: within T_virtual),
+    7 (0.3, 0.2), the rest 0. Reach 0: each column's own mass, 0.6 / 0.5 / 0.5, so column
+    0 and in it the first of its equal cells, flat index 0; PROB 0.3 x 4 = 1.2, capped at
+    1. Reach 1: column 0 holds 0.6 + 0.5 = 1.1, as much as column 1, which is nearer."""
+    pos = _cells(8, 1, [30.0, 70.0])
+    m = np.zeros(16)
+    m[[0, 1]] = 0.3
+    m[2] = 0.5
+    m[[8, 9]] = 0.9
+    m[[14, 15]] = 0.3, 0.2
+    g = recall_goal(m, (8, 1, 2), pos, (4500.0, 500.0), 2500.0, 0, 4.0, 0.0)
+    assert g.cell == 0 and g.condition.get(P.PROB) == 1.0
+    assert g.condition.get(P.POS) == pytest.approx([500.0, 500.0, -30.0])
+    assert g.condition.get(P.DIST) == pytest.approx(2500.0)
+    g1 = recall_goal(m, (8, 1, 2), pos, (4500.0, 500.0), 2500.0, 1, 1.0, 0.0)
+    assert g1.cell == 2 and g1.condition.get(P.PROB) == pytest.approx(0.5)
+    # one depth level (a column is one cell): the row at depth 0 only, 0.3 / 0.5 / 0.3
+    g2 = recall_goal(m[0::2], (8, 1, 1), _cells(8, 1, [30.0]), (4500.0, 500.0), 2500.0, 0, 1.0, 0.0)
+    assert g2.cell == 1 and g2.condition.get(P.PROB) == pytest.approx(0.5)
