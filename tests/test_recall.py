@@ -32,8 +32,8 @@ def _flat(ix, iy, iz, ny=10, nz=2):
 def test_recall_takes_the_column_with_the_most_p_nd_within_reach_beyond_t_virtual():
     """A 10 x 10 km area, 2 depths, the vessel at (0.5, 0.5) km, T_virtual 3 km, reach 1
     column (3 x 3 columns summed). Cleared water (0) but for: one cell of 0.9 at column
-    (9, 0); a 3 x 3 block of 0.5 at columns 6-8 x 6-8 (both depths), 0.6 at the deeper cell
-    of its centre (7, 7): mass there 17 x 0.5 + 0.625 = 9.125, at the single cell's column only
+    (9, 0); a 3 x 3 block of 0.5 at columns 6-8 x 6-8 (both depths), 0.625 at the deeper
+    cell of its centre (7, 7): mass there 17 x 0.5 + 0.625 = 9.125, at the single cell's column only
     0.9; a registered return of 1.0 at (5, 0); unknown water at (0, 9), (1, 9); rich water
     0.95 within T_virtual at (1, 1)."""
     pos = _cells(10, 10, [30.0, 70.0])
@@ -106,8 +106,7 @@ def test_an_org_with_nothing_to_react_to_heads_for_the_water_it_remembers():
     the whole block within reach (3 columns each way: 16 x 4 x 0.4 = 25.6 against 2.0 at
     the single column); the nearest to (8, 8.2) km is (30, 8), centre (30.5, 8.5) km,
     PROB 0.4 x 2 = 0.8. The seed's rule gives it exp(-5 x 0.2^2) = 0.819, and the ORG heads
-    for it alone: bearing atan2(0.3, 22.5) = 0.764 deg. With the block forgotten, the
-    single column is what it recalls."""
+    for it alone: bearing atan2(0.3, 22.5) = 0.764 deg."""
     assert math.exp(-5.0 * 0.98 ** 2) < 0.02
     w, org, g = _remembering(_scenario())
     d = org.decide(w.sense("v0"))
@@ -121,6 +120,7 @@ def test_an_org_with_nothing_to_react_to_heads_for_the_water_it_remembers():
 
 
 def test_the_recalled_water_is_the_single_column_when_the_block_is_forgotten():
+    """The block unknown (NaN): the single column is all the far water remembered."""
     w, org, g = _remembering(_scenario(), block=False)
     org.decide(w.sense("v0"))
     goals = [mo for mo in org.core.rows["lt"].items if mo.origin == "goal"]
