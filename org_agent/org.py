@@ -211,6 +211,8 @@ class Org:
             if self.spec.goals_skip_returns:
                 far[np.asarray(stim.rxss, dtype=bool)] = 0.0
             best = int(far.argmax())
+            # the recalled water must beat what the sensed goal was ranked by (PROB while
+            # weak; when a registered return holds attention up, its indicator: as measured)
             recalled = recall_goal(self.internal_map, self._grid_shape, self._cell_pos, org_xy, space.t_virtual,
                                    self._reach_cols, scale, float(far[best]), self.returns_seen) \
                 if recall and self._cell_pos is not None else None
