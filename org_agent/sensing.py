@@ -17,8 +17,8 @@ import numpy as np
 from org_agent.properties import EXTERNAL, N_PROPS, REACTIVE, VESSEL, P, PropertySpace
 from org_agent.symbols import PropertyObject, StimulusBatch
 
-__all__ = ["stimulus_batch", "SensedBatch", "area_of", "edge_distance", "attention_focus", "peer_batch",
-           "boundary_images", "STIMULUS_PROPS", "PEER_TYPE"]
+__all__ = ["stimulus_batch", "SensedBatch", "area_of", "edge_distance", "nearer_claims", "attention_focus",
+           "peer_batch", "boundary_images", "STIMULUS_PROPS", "PEER_TYPE"]
 
 #: other searchers: vessels sensed nearby, and the ORG's images in the boundary
 PEER_TYPE = EXTERNAL | REACTIVE | VESSEL
@@ -42,15 +42,46 @@ def edge_distance(pos: np.ndarray, area) -> np.ndarray:
     return np.minimum(np.minimum(x - x0, x1 - x), np.minimum(y - y0, y1 - y))
 
 
-def stimulus_batch(stim, prob_scale: float = 1.0, area=None) -> StimulusBatch:
+def nearer_claims(pos: np.ndarray, dist: np.ndarray, others: np.ndarray) -> np.ndarray:
+    """(S,) True where another sensed vessel lies nearer to the stimulus than this one:
+    the horizontal distance from ``pos`` (S, 3) to the nearest of ``others`` (K, 3) is
+    strictly less than the stimulus's own horizontal distance ``dist`` (S,). The cells
+    so claimed are the other vessels' Voronoi cells; on a tie the cell stays this one's."""
+    pos = np.asarray(pos, dtype=float)
+    others = np.asarray(others, dtype=float).reshape(-1, 3)
+    if not others.shape[0]:  # alone (the nearest of no vessel is undefined)
+        return np.zeros(pos.shape[0], dtype=bool)
+    d2 = (pos[:, None, 0] - others[None, :, 0]) ** 2 + (pos[:, None, 1] - others[None, :, 1]) ** 2
+    return np.sqrt(np.minimum.reduce(d2, axis=1)) < np.asarray(dist, dtype=float)
+
+
+def _claim_weights(stim, share: float) -> np.ndarray | None:
+    """(S,) the factor on each stimulus's PROB: ``share`` where another sensed vessel is
+    nearer (:func:`nearer_claims`), 1 elsewhere; None when nothing is claimed."""
+    others = getattr(stim, "others", None)
+    if share >= 1.0 or others is None:  # a share of 1 scales nothing: spare the distances
+        return None
+    claimed = nearer_claims(stim.pos, stim.dist, others)
+    return np.where(claimed, share, 1.0) if np.count_nonzero(claimed) else None
+
+
+def _prob(stim, prob_scale: float, w: np.ndarray | None) -> np.ndarray:
+    """(S,) PROB: the sensed P_ND times ``prob_scale`` (at most 1), times the claim weights."""
+    p = np.minimum(stim.prob * prob_scale, 1.0)
+    return p if w is None else p * w
+
+
+def stimulus_batch(stim, prob_scale: float = 1.0, area=None, claim_share: float = 1.0) -> StimulusBatch:
     """A :class:`world.Stimuli` as one batch of EXTERNAL|REACTIVE symbols; PROB is the
-    sensed P_ND times ``prob_scale``; with ``area`` (:func:`area_of`) also EDGE."""
+    sensed P_ND times ``prob_scale`` (at most 1), times ``claim_share`` where another
+    sensed vessel is nearer (:func:`nearer_claims`; 1: no claims); with ``area``
+    (:func:`area_of`) also EDGE."""
     S = stim.n
     cols = PropertySpace.cols
     vals = np.zeros((S, PropertySpace.n_cols))
     vals[:, cols(P.DIST)] = stim.dist[:, None]
     vals[:, cols(P.POS)] = stim.pos
-    vals[:, cols(P.PROB)] = np.minimum(stim.prob * prob_scale, 1.0)[:, None]
+    vals[:, cols(P.PROB)] = _prob(stim, prob_scale, _claim_weights(stim, claim_share))[:, None]
     vals[:, cols(P.ITER)] = stim.last_iter[:, None]
     vals[:, cols(P.DTHETA)] = stim.dtheta[:, None]
     vals[:, cols(P.SIR)] = stim.se[:, None]
@@ -84,10 +115,12 @@ class SensedBatch:
 
     type = EXTERNAL | REACTIVE
 
-    def __init__(self, stim, prob_scale: float = 1.0, area=None):
+    def __init__(self, stim, prob_scale: float = 1.0, area=None, claim_share: float = 1.0):
         self._stim = stim
         self._scale = prob_scale
         self._area = area
+        self._share = claim_share
+        self._w = _claim_weights(stim, claim_share)
         self.n = stim.n
         self._src: dict = {}
         self._bounds: dict = {}
@@ -108,7 +141,7 @@ class SensedBatch:
             elif p == P.POS:
                 src = stim.pos[:, c - int(PropertySpace.start[P.POS])]
             elif p == P.PROB:
-                src = np.minimum(stim.prob * self._scale, 1.0)
+                src = _prob(stim, self._scale, self._w)
             elif p == P.ITER:
                 src = stim.last_iter
             elif p == P.DTHETA:
@@ -185,7 +218,7 @@ class SensedBatch:
 
     def batch(self) -> StimulusBatch:
         if self._full is None:
-            self._full = stimulus_batch(self._stim, self._scale, self._area)
+            self._full = stimulus_batch(self._stim, self._scale, self._area, self._share)
         return self._full
 
     @property
@@ -199,8 +232,8 @@ class SensedBatch:
     def goal_values(self, i: int) -> tuple:
         """(POS (3,), PROB, DIST) of stimulus ``i`` as row(i) holds them."""
         stim = self._stim
-        return (np.asarray(stim.pos[i], dtype=float), float(np.minimum(stim.prob[i] * self._scale, 1.0)),
-                float(stim.dist[i]))
+        p = np.minimum(stim.prob[i] * self._scale, 1.0) * (1.0 if self._w is None else self._w[i])
+        return np.asarray(stim.pos[i], dtype=float), float(p), float(stim.dist[i])
 
     def row(self, i: int) -> PropertyObject:
         """Stimulus ``i`` as stimulus_batch(...).row(i) gives it (element by element, the
@@ -208,7 +241,7 @@ class SensedBatch:
         stim, cols, values = self._stim, PropertySpace.cols, np.zeros(PropertySpace.n_cols)
         values[cols(P.DIST)] = stim.dist[i]
         values[cols(P.POS)] = stim.pos[i]
-        values[cols(P.PROB)] = np.minimum(stim.prob[i] * self._scale, 1.0)
+        values[cols(P.PROB)] = np.minimum(stim.prob[i] * self._scale, 1.0) * (1.0 if self._w is None else self._w[i])
         values[cols(P.ITER)] = stim.last_iter[i]
         values[cols(P.DTHETA)] = stim.dtheta[i]
         values[cols(P.SIR)] = stim.se[i]

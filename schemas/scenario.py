@@ -303,6 +303,11 @@ class OrgSpec(_Model):
     #: the most P_ND (:func:`org_agent.longterm.recall_goal`); 0: off (docs/notes-search.md
     #: section 35: random-64's and random-177's stalls)
     recall_below: float = Field(0.02, ge=0, le=1)
+    #: claims on regions by nearness: a sensed cell that another sensed vessel lies nearer
+    #: to than this one (the other's Voronoi cell) is that vessel's water first, and its
+    #: PROB is scaled by this; 1: off (the seed). Two vessels that see one patch no longer
+    #: both sail for it; the farther turns to water of its own (docs/notes-search.md 36)
+    claim_nearer: float = Field(0.5, ge=0, le=1)
     #: with ``map+rules``: each new dynamic long-term goal (VI.C.1) is offered to the other
     #: vessels with the fresh rules, and they LEARN it into their long-term rows
     share_goals: bool = False

@@ -1,0 +1,109 @@
+"""Claims on regions by nearness (``org.claim_nearer``, docs/notes-search.md section 36): a
+sensed cell that another sensed vessel lies nearer to than this one is that vessel's
+water first, and its PROB is scaled by the share. Geometry and PROB by hand; then the
+decision of a vessel that sees a patch another vessel is nearer to."""
+
+import numpy as np
+import pytest
+
+from org_agent.factory import make_org
+from org_agent.properties import P, PropertySpace
+from org_agent.sensing import SensedBatch, nearer_claims, stimulus_batch
+from schemas.scenario import OrgSpec, Scenario
+from world.world import Stimuli, VesselState, World
+
+#: cells sensed by a vessel at the origin, and whether another vessel at (10, 0) km or
+#: (0, -8) km lies strictly nearer (worked out by hand, horizontal distances in km)
+_CELLS = [
+    ((2.0, 0.0, -30.0), False),    # own 2, other 8
+    ((6.0, 0.0, -30.0), True),     # own 6, other 4
+    ((5.0, 0.0, -150.0), False),   # own 5, other 5: a tie stays this vessel's; the depth plays no part
+    ((5.0, 5.0, -70.0), False),    # own 7.071, other 7.071: a tie
+    ((9.0, 3.0, -30.0), True),     # own 9.487, other 3.162
+    ((0.0, -5.0, -30.0), True),    # own 5, the second other 3 (the first 11.18)
+    ((-4.0, 1.0, -30.0), False),   # own 4.123, others 14.04 and 9.849
+]
+_OTHERS = np.array([[10000.0, 0.0, 0.0], [0.0, -8000.0, 0.0]])
+
+
+def _stimuli(prob, others=_OTHERS):
+    pos = np.array([c for c, _ in _CELLS]) * np.array([1000.0, 1000.0, 1.0])
+    n = len(pos)
+    dist = np.hypot(pos[:, 0], pos[:, 1])
+    vessel = VesselState(position=(0.0, 0.0, 0.0), velocity=(0.0, 399.6), heading_deg=90.0, sonar_depth_m=30.0)
+    return Stimuli(0, vessel, np.arange(n), pos, dist, np.zeros(n), np.zeros(n), np.zeros(n), np.asarray(prob, float),
+                   np.zeros(n, dtype=int), np.zeros(n, dtype=bool), np.asarray(others, float).reshape(-1, 3))
+
+
+def test_a_cell_is_claimed_where_another_vessel_is_strictly_nearer():
+    stim = _stimuli(np.full(len(_CELLS), 0.5))
+    np.testing.assert_array_equal(nearer_claims(stim.pos, stim.dist, stim.others), [c for _, c in _CELLS])
+    alone = nearer_claims(stim.pos, stim.dist, np.zeros((0, 3)))  # alone: nothing is claimed
+    np.testing.assert_array_equal(alone, np.zeros(len(_CELLS), dtype=bool), strict=True)
+    assert nearer_claims(stim.pos[:0], stim.dist[:0], stim.others).shape == (0,)  # nothing sensed
+
+
+@pytest.mark.parametrize("share", [0.5, 0.0, 0.25])
+def test_prob_of_a_claimed_cell_is_scaled_by_the_share(share):
+    """PROB = min(P_ND x scale, 1) x share on a claimed cell, min(P_ND x scale, 1)
+    elsewhere; the fast batch, the full batch, a row and a goal's values agree."""
+    p = np.array([0.1, 0.3, 0.45, 0.2, 0.6, 0.05, 0.4])
+    scale = 2.0
+    base = np.array([0.2, 0.6, 0.9, 0.4, 1.0, 0.1, 0.8])  # min(p x 2, 1) by hand
+    expect = np.where([c for _, c in _CELLS], base * share, base)
+    stim = _stimuli(p)
+    c = PropertySpace.cols(P.PROB).start
+    fast = SensedBatch(stim, scale, None, share)
+    np.testing.assert_allclose(fast.source(c), expect, rtol=1e-15, atol=0)
+    np.testing.assert_allclose(stimulus_batch(stim, scale, None, share).values[:, c], expect, rtol=1e-15, atol=0)
+    np.testing.assert_allclose(fast.values[:, c], expect, rtol=1e-15, atol=0)  # the full batch behind it
+    for i in range(stim.n):
+        assert fast.row(i).values[c] == pytest.approx(expect[i], rel=1e-15, abs=0)
+        assert fast.goal_values(i)[1] == pytest.approx(expect[i], rel=1e-15, abs=0)
+
+
+@pytest.mark.parametrize("share, others", [(1.0, _OTHERS), (0.5, np.zeros((0, 3)))])
+def test_no_share_or_no_other_vessel_leaves_prob_as_sensed(share, others):
+    p = np.array([0.1, 0.3, 0.45, 0.2, 0.6, 0.05, 0.4])
+    stim = _stimuli(p, others)
+    c = PropertySpace.cols(P.PROB).start
+    np.testing.assert_array_equal(SensedBatch(stim, 1.5, None, share).source(c), np.minimum(p * 1.5, 1.0))
+
+
+def test_the_default_is_a_half_share():
+    assert OrgSpec().claim_nearer == 0.5
+    with pytest.raises(ValueError, match="claim_nearer"):
+        OrgSpec(claim_nearer=1.5)
+
+
+def _patch_world(share: float, sharing: str):
+    """A patch of high P_ND 2.5 km from v0 and 5.5 km from v1 (x = 14 km splits their
+    Voronoi cells), a prior of 0.2 elsewhere; T_physical 3 km."""
+    sc = Scenario.model_validate({
+        "name": "patch", "grid": {"size_m": [24000.0, 24000.0, 195.0], "prior": 0.2,
+                                  "hotspots": [{"x_m": 15500.0, "y_m": 12500.0, "radius_m": 1500.0, "p": 0.9}]},
+        "sensing": {"t_physical_m": 3000.0}, "org": {"claim_nearer": share}, "speculation": {"enabled": False},
+        "vessels": [{"id": "v0", "start_m": [18000.0, 12000.0, 0.0], "heading_deg": 90.0},
+                    {"id": "v1", "start_m": [10000.0, 12000.0, 0.0], "heading_deg": 90.0}]})
+    w = World(sc, sharing=sharing)
+    return w, make_org(sc, w, "v1")
+
+
+@pytest.mark.parametrize("sharing", ["map", "map+rules", "none"])
+def test_a_vessel_leaves_the_patch_another_is_nearer_to(sharing):
+    """With a shared map v1 senses v0 (within T_virtual). Without claims most of its
+    attention is on the patch in v0's cell (x = 14.5 km: the richest water it senses);
+    with the shipped half share none of it is: the patch's tail on v1's side of x = 14 km
+    is worth more than half the patch. With sharing none v1 senses only what lies within
+    T_physical (3 km; v0 is 8 km off), so nothing is claimed and it attends to the patch."""
+    attended = {}
+    for share in (1.0, 0.5):
+        w, org = _patch_world(share, sharing)
+        stim = w.sense("v1")
+        assert stim.others.shape == ((0, 3) if sharing == "none" else (1, 3))
+        d = org.decide(stim)
+        at = {int(c): k for k, c in enumerate(stim.idx)}
+        k = np.array([at[int(c)] for c in d.winners])
+        attended[share] = nearer_claims(stim.pos[k], stim.dist[k], np.array([w.vessels["v0"].position]))
+    assert attended[1.0].sum() >= 5
+    assert attended[0.5].sum() == (attended[1.0].sum() if sharing == "none" else 0)
