@@ -1,7 +1,8 @@
 """The ORG: one iteration of Fig. 2 (SPEC section 5).
 
-1. Sense: every stimulus within T_virtual REACTs; the top N by membership indicator are
-   the attention focus; their effects become velocities and are averaged.
+1. Sense: every stimulus within T_virtual REACTs (in a fleet, a cell another sensed
+   vessel is nearer to counts for less: org.claim_nearer); the top N by membership
+   indicator are the attention focus; their effects become velocities and are averaged.
 2. Long-term: the dynamic goal is learned, the goals react and their reaction is
    averaged with the reactive one (or drives alone when fewer than MinRtStimuli react,
    or when nothing sensed is worth reacting to: then the goal is far water recalled from

@@ -4,7 +4,8 @@ Every stimulus within T_virtual becomes a row of one StimulusBatch (the properti
 Table 1: SIR, P_ND, DIST, POS, THETA' and the iteration of the last ping; false targets
 also carry RxSS). Given the area (the ORG knows it: its POS range), a stimulus also
 carries EDGE, its distance from the nearest edge of the area (the designer's property).
-REACT gives each a reaction and a membership indicator; the top N by indicator are the
+In a fleet, PROB is scaled by a share where another sensed vessel lies nearer to the
+cell (:func:`nearer_claims`: claims on regions by nearness). REACT gives each a reaction and a membership indicator; the top N by indicator are the
 attention focus.
 """
 
