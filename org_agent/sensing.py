@@ -5,8 +5,8 @@ Table 1: SIR, P_ND, DIST, POS, THETA' and the iteration of the last ping; false 
 also carry RxSS). Given the area (the ORG knows it: its POS range), a stimulus also
 carries EDGE, its distance from the nearest edge of the area (the designer's property).
 In a fleet, PROB is scaled by a share where another sensed vessel lies nearer to the
-cell (:func:`nearer_claims`: claims on regions by nearness). REACT gives each a reaction and a membership indicator; the top N by indicator are the
-attention focus.
+cell (:func:`nearer_claims`: claims on regions by nearness). REACT gives each a reaction
+and a membership indicator; the top N by indicator are the attention focus.
 """
 
 from __future__ import annotations
@@ -233,8 +233,12 @@ class SensedBatch:
     def goal_values(self, i: int) -> tuple:
         """(POS (3,), PROB, DIST) of stimulus ``i`` as row(i) holds them."""
         stim = self._stim
-        p = np.minimum(stim.prob[i] * self._scale, 1.0) * (1.0 if self._w is None else self._w[i])
-        return np.asarray(stim.pos[i], dtype=float), float(p), float(stim.dist[i])
+        return np.asarray(stim.pos[i], dtype=float), self._prob_at(i), float(stim.dist[i])
+
+    def _prob_at(self, i: int) -> float:
+        """PROB of stimulus ``i`` (the value of :func:`_prob` at ``i``)."""
+        p = np.minimum(self._stim.prob[i] * self._scale, 1.0)
+        return float(p if self._w is None else p * self._w[i])
 
     def row(self, i: int) -> PropertyObject:
         """Stimulus ``i`` as stimulus_batch(...).row(i) gives it (element by element, the
@@ -242,7 +246,7 @@ class SensedBatch:
         stim, cols, values = self._stim, PropertySpace.cols, np.zeros(PropertySpace.n_cols)
         values[cols(P.DIST)] = stim.dist[i]
         values[cols(P.POS)] = stim.pos[i]
-        values[cols(P.PROB)] = np.minimum(stim.prob[i] * self._scale, 1.0) * (1.0 if self._w is None else self._w[i])
+        values[cols(P.PROB)] = self._prob_at(i)
         values[cols(P.ITER)] = stim.last_iter[i]
         values[cols(P.DTHETA)] = stim.dtheta[i]
         values[cols(P.SIR)] = stim.se[i]
