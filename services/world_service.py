@@ -165,6 +165,7 @@ class WorldService:
         #: (iteration, the speculation snapshot served, its encodings by the vessels asked for)
         self._snap: tuple = (-1, None, {})
         self._area = scenario_area(scenario)  # what each winner's EDGE is measured from
+        self._claim_share = scenario.org.claim_nearer  # the share a claimed winner's PROB carries
         sd = scenario.model_dump(mode="json")
         self._scenario_reply = to_wire(ScenarioReply(run=run, sender="world", iteration=self.world.iteration,
                                                      scenario=sd, sharing=sharing, seed=scenario.run.seed,
@@ -639,8 +640,8 @@ class WorldService:
         moves = {vid: wire.move(m) for vid, m in replies.items()}
         decisions = {vid: wire.decision(m.decision, moves[vid], i) for vid, m in replies.items()}
         events = {vid: list(m.events) for vid, m in replies.items()}
-        sensed = {vid: winner_properties(stims[vid], decisions[vid].winners, decisions[vid].prob_scale, self._area)
-                  for vid in decisions}
+        sensed = {vid: winner_properties(stims[vid], decisions[vid].winners, decisions[vid].prob_scale, self._area,
+                                         self._claim_share) for vid in decisions}
         spec_s = [float(m.timing.get("speculation_s", 0.0)) for m in replies.values()]
         agent_s = [float(m.timing.get("act_s", 0.0)) for m in replies.values()]
         for vid in self.ids:

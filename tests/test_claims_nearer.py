@@ -107,3 +107,55 @@ def test_a_vessel_leaves_the_patch_another_is_nearer_to(sharing):
         attended[share] = nearer_claims(stim.pos[k], stim.dist[k], np.array([w.vessels["v0"].position]))
     assert attended[1.0].sum() >= 5
     assert attended[0.5].sum() == (attended[1.0].sum() if sharing == "none" else 0)
+
+
+def _rich_patch() -> Scenario:
+    """A patch far richer than the prior (0.95 against 0.05), nearer v0 than v1."""
+    return Scenario.model_validate({
+        "name": "patch", "grid": {"size_m": [24000.0, 24000.0, 195.0], "prior": 0.05,
+                                  "hotspots": [{"x_m": 15500.0, "y_m": 12500.0, "radius_m": 1500.0, "p": 0.95}]},
+        "sensing": {"t_physical_m": 3000.0}, "speculation": {"enabled": False}, "run": {"iterations": 2},
+        "vessels": [{"id": "v0", "start_m": [18000.0, 12000.0, 0.0], "heading_deg": 90.0},
+                    {"id": "v1", "start_m": [10000.0, 12000.0, 0.0], "heading_deg": 90.0}]})
+
+
+def _check_claimed_record(run):
+    """v1's winners at iteration 0: marked claimed exactly when nearer v0's start than
+    v1's (x > 14 km, by hand), with PROB min(P_ND x scale, 1) x 0.5 then; at least one."""
+    import json
+
+    rows = [json.loads(line) for line in (run / "decisions.jsonl").read_text().splitlines()]
+    d = next(r for r in rows if r["iteration"] == 0 and r["vessel"] == "v1")
+    claimed = 0
+    for s in d["stimuli"]:
+        x = s["pos"][0]
+        assert s.get("claimed", False) == (x > 14000.0)
+        share = 0.5 if x > 14000.0 else 1.0
+        assert s["prob_sensed"] == pytest.approx(min(s["prob"] * d["prob_scale"], 1.0) * share, abs=2e-6)
+        claimed += x > 14000.0
+    assert claimed >= 1
+
+
+def test_a_run_records_a_claimed_winner_with_the_prob_its_rules_saw(tmp_path):
+    """decisions.jsonl and explain: the rich patch still draws v1 although v0 is nearer,
+    and the record says which winners were claimed and the PROB the rules saw."""
+    from services.runs.explain import explain_iteration
+    from services.runs.local import run_local
+
+    run_local(_rich_patch(), tmp_path / "run", plots=False)
+    _check_claimed_record(tmp_path / "run")
+    assert "claimed: another vessel is nearer" in explain_iteration(tmp_path / "run", 0, "v1")
+
+
+@pytest.mark.service
+def test_over_zenoh_the_claims_decide_and_are_recorded_as_in_process(tmp_path):
+    """The same run through a real router, world service and agent processes: the same
+    decisions and trajectories as in process, claimed winners recorded the same way."""
+    from services.launcher import run_distributed
+    from services.runs.local import run_local
+
+    run_local(_rich_patch(), tmp_path / "local", plots=False)
+    run_distributed(_rich_patch(), tmp_path / "zenoh", plots=False)
+    _check_claimed_record(tmp_path / "zenoh")
+    for f in ("trajectory.jsonl", "decisions.jsonl"):
+        assert (tmp_path / "zenoh" / f).read_text() == (tmp_path / "local" / f).read_text(), f

@@ -311,7 +311,8 @@ def explain_decision(d: dict, ctx: RuleContext, rules_at: dict[int, dict], final
         if s is not None:
             x, y, z = s["pos"]
             desc = (f"cell {cell} at ({x / 1000:.1f} km, {y / 1000:.1f} km, {abs(z):.0f} m): P_ND {s['prob']:.3f}"
-                    + (f" (sensed as {s['prob_sensed']:.3f} of the most probable)"
+                    + (f" (sensed as {s['prob_sensed']:.3f} of the most probable"
+                       + (", claimed: another vessel is nearer" if s.get("claimed") else "") + ")"
                        if "prob_sensed" in s and abs(s["prob_sensed"] - s["prob"]) > 5e-7 else "") + ", "
                     f"distance {s['dist'] / 1000:.2f} km, dTHETA {s['dtheta']:.0f} deg, SE {s['se']:+.1f} dB"
                     + (f", {s['edge'] / 1000:.1f} km from the edge" if "edge" in s else "")
