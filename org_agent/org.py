@@ -177,7 +177,7 @@ class Org:
             top = float(top)
             scale = 1.0 / top if top > 1e-6 else 1.0
         self.prob_scale = scale
-        batch = SensedBatch(stim, scale, self.area, self.spec.claim_nearer)
+        batch = SensedBatch(stim, scale, self.area, self.spec.claim_nearer, self.spec.claim_ahead_steps)
         r = self.core.react(batch)
         ddist, ok = r.effect(P.DDIST)
         indicator = np.where(ok & (r.indicator >= self.spec.min_firing), r.indicator, 0.0)  # no NaN

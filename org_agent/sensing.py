@@ -18,7 +18,7 @@ import numpy as np
 from org_agent.properties import EXTERNAL, N_PROPS, REACTIVE, VESSEL, P, PropertySpace
 from org_agent.symbols import PropertyObject, StimulusBatch
 
-__all__ = ["stimulus_batch", "SensedBatch", "area_of", "edge_distance", "nearer_claims", "attention_focus",
+__all__ = ["stimulus_batch", "SensedBatch", "area_of", "edge_distance", "nearer_claims", "claimants", "attention_focus",
            "peer_batch", "boundary_images", "STIMULUS_PROPS", "PEER_TYPE"]
 
 #: other searchers: vessels sensed nearby, and the ORG's images in the boundary
@@ -56,13 +56,26 @@ def nearer_claims(pos: np.ndarray, dist: np.ndarray, others: np.ndarray) -> np.n
     return np.sqrt(np.minimum.reduce(d2, axis=1)) < np.asarray(dist, dtype=float)
 
 
-def _claim_weights(stim, share: float) -> np.ndarray | None:
-    """(S,) the factor on each stimulus's PROB: ``share`` where another sensed vessel is
-    nearer (:func:`nearer_claims`), 1 elsewhere; None when nothing is claimed."""
+def claimants(others, others_vel, ahead_steps: int) -> np.ndarray:
+    """(K or 2K, 3) where the other vessels claim from: each vessel's position ``others``
+    and, with ``ahead_steps`` > 0, also where its course takes it, its position plus
+    ``ahead_steps`` times its last step ``others_vel`` (x and y; the depth kept)."""
+    others = np.asarray(others, dtype=float).reshape(-1, 3)
+    if ahead_steps <= 0 or not others.shape[0]:
+        return others
+    ahead = others.copy()
+    ahead[:, :2] += float(ahead_steps) * np.asarray(others_vel, dtype=float).reshape(-1, 3)[:, :2]
+    return np.concatenate([others, ahead])
+
+
+def _claim_weights(stim, share: float, ahead_steps: int = 0) -> np.ndarray | None:
+    """(S,) the factor on each stimulus's PROB: ``share`` where another sensed vessel, or
+    its position ``ahead_steps`` ahead on its course, is nearer (:func:`nearer_claims`,
+    :func:`claimants`), 1 elsewhere; None when nothing is claimed."""
     others = getattr(stim, "others", None)
     if share >= 1.0 or others is None:  # a share of 1 scales nothing: spare the distances
         return None
-    claimed = nearer_claims(stim.pos, stim.dist, others)
+    claimed = nearer_claims(stim.pos, stim.dist, claimants(others, stim.others_vel, ahead_steps))
     return np.where(claimed, share, 1.0) if np.count_nonzero(claimed) else None
 
 
@@ -72,17 +85,18 @@ def _prob(stim, prob_scale: float, w: np.ndarray | None) -> np.ndarray:
     return p if w is None else p * w
 
 
-def stimulus_batch(stim, prob_scale: float = 1.0, area=None, claim_share: float = 1.0) -> StimulusBatch:
+def stimulus_batch(stim, prob_scale: float = 1.0, area=None, claim_share: float = 1.0,
+                   claim_ahead: int = 0) -> StimulusBatch:
     """A :class:`world.Stimuli` as one batch of EXTERNAL|REACTIVE symbols; PROB is the
     sensed P_ND times ``prob_scale`` (at most 1), times ``claim_share`` where another
-    sensed vessel is nearer (:func:`nearer_claims`; 1: no claims); with ``area``
-    (:func:`area_of`) also EDGE."""
+    sensed vessel, or its position ``claim_ahead`` steps ahead, is nearer
+    (:func:`nearer_claims`; 1: no claims); with ``area`` (:func:`area_of`) also EDGE."""
     S = stim.n
     cols = PropertySpace.cols
     vals = np.zeros((S, PropertySpace.n_cols))
     vals[:, cols(P.DIST)] = stim.dist[:, None]
     vals[:, cols(P.POS)] = stim.pos
-    vals[:, cols(P.PROB)] = _prob(stim, prob_scale, _claim_weights(stim, claim_share))[:, None]
+    vals[:, cols(P.PROB)] = _prob(stim, prob_scale, _claim_weights(stim, claim_share, claim_ahead))[:, None]
     vals[:, cols(P.ITER)] = stim.last_iter[:, None]
     vals[:, cols(P.DTHETA)] = stim.dtheta[:, None]
     vals[:, cols(P.SIR)] = stim.se[:, None]
@@ -116,12 +130,12 @@ class SensedBatch:
 
     type = EXTERNAL | REACTIVE
 
-    def __init__(self, stim, prob_scale: float = 1.0, area=None, claim_share: float = 1.0):
+    def __init__(self, stim, prob_scale: float = 1.0, area=None, claim_share: float = 1.0, claim_ahead: int = 0):
         self._stim = stim
         self._scale = prob_scale
         self._area = area
-        self._share = claim_share
-        self._w = _claim_weights(stim, claim_share)
+        self._share, self._ahead = claim_share, claim_ahead
+        self._w = _claim_weights(stim, claim_share, claim_ahead)
         self.n = stim.n
         self._src: dict = {}
         self._bounds: dict = {}
@@ -219,7 +233,7 @@ class SensedBatch:
 
     def batch(self) -> StimulusBatch:
         if self._full is None:
-            self._full = stimulus_batch(self._stim, self._scale, self._area, self._share)
+            self._full = stimulus_batch(self._stim, self._scale, self._area, self._share, self._ahead)
         return self._full
 
     @property

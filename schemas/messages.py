@@ -143,6 +143,8 @@ class StimuliMsg(Msg):
     rxss: Bools
     others: Floats2
     other_ids: list[str]
+    #: (K, 3) each other vessel's last step (m), row by row with ``others``
+    others_vel: Floats2
     org_state: dict[str, Any] | None = None
     challenge: str = Field(default="", pattern=CHALLENGE_PATTERN)
 
@@ -156,6 +158,8 @@ class StimuliMsg(Msg):
             raise ValueError(f"pos has shape {self.pos.shape}, expected ({n}, 3)")
         if self.others.shape[1:] != (3,) or self.others.shape[0] != len(self.other_ids):
             raise ValueError("others must be (K, 3) with one id per row")
+        if self.others_vel.shape != self.others.shape:
+            raise ValueError(f"others_vel has shape {self.others_vel.shape}, others {self.others.shape}")
         return self
 
     @classmethod
@@ -164,6 +168,7 @@ class StimuliMsg(Msg):
                    idx=stim.idx, pos=stim.pos, dist=stim.dist, bearing=stim.bearing, dtheta=stim.dtheta,
                    se=stim.se, prob=stim.prob, last_iter=stim.last_iter, rxss=stim.rxss,
                    others=np.asarray(stim.others, dtype=float).reshape(-1, 3), other_ids=list(stim.other_ids),
+                   others_vel=np.asarray(stim.others_vel, dtype=float).reshape(-1, 3),
                    org_state=org_state, challenge=challenge)
 
 

@@ -308,6 +308,10 @@ class OrgSpec(_Model):
     #: PROB is scaled by this; 1: off (the seed). Two vessels that see one patch no longer
     #: both sail for it; the farther turns to water of its own (docs/notes-search.md 36)
     claim_nearer: float = Field(0.5, ge=0, le=1)
+    #: ... and another vessel claims from where its course takes it too: the water nearer
+    #: its position this many steps ahead (its last step repeated) than this vessel is
+    #: claimed as well; 0: from where it is only (docs/notes-search.md section 36)
+    claim_ahead_steps: int = Field(5, ge=0, le=50)
     #: with ``map+rules``: each new dynamic long-term goal (VI.C.1) is offered to the other
     #: vessels with the fresh rules, and they LEARN it into their long-term rows
     share_goals: bool = False

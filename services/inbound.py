@@ -206,7 +206,8 @@ def stimuli(msg, world) -> None:
     # physically possible numbers (an overflow later would turn into NaN moves)
     size = np.asarray(world.grid.size, dtype=float)
     reach = float(np.linalg.norm(size)) * 2.0 + 1.0
-    for name, a in (("pos", msg.pos), ("others", msg.others), ("vessel position", np.asarray(msg.vessel.position))):
+    for name, a in (("pos", msg.pos), ("others", msg.others), ("others' velocities", msg.others_vel),
+                    ("vessel position", np.asarray(msg.vessel.position))):
         if a.size and np.abs(a).max() > reach:
             raise Invalid("schema", f"stimuli {name} beyond {reach:.0f} m")
     if msg.dist.size and ((msg.dist < 0).any() or msg.dist.max() > reach):

@@ -17,7 +17,7 @@ def vessel_state(m: VesselStateModel) -> VesselState:
 
 def stimuli(m: StimuliMsg) -> Stimuli:
     return Stimuli(m.iteration, vessel_state(m.vessel), m.idx, m.pos, m.dist, m.bearing, m.dtheta, m.se, m.prob,
-                   m.last_iter, m.rxss, m.others, list(m.other_ids))
+                   m.last_iter, m.rxss, m.others, list(m.other_ids), m.others_vel)
 
 
 def move(m: MoveMsg) -> Move:

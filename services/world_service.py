@@ -165,7 +165,7 @@ class WorldService:
         #: (iteration, the speculation snapshot served, its encodings by the vessels asked for)
         self._snap: tuple = (-1, None, {})
         self._area = scenario_area(scenario)  # what each winner's EDGE is measured from
-        self._claim_share = scenario.org.claim_nearer  # the share a claimed winner's PROB carries
+        self._claims = (scenario.org.claim_nearer, scenario.org.claim_ahead_steps)  # how winners were claimed
         sd = scenario.model_dump(mode="json")
         self._scenario_reply = to_wire(ScenarioReply(run=run, sender="world", iteration=self.world.iteration,
                                                      scenario=sd, sharing=sharing, seed=scenario.run.seed,
@@ -641,7 +641,7 @@ class WorldService:
         decisions = {vid: wire.decision(m.decision, moves[vid], i) for vid, m in replies.items()}
         events = {vid: list(m.events) for vid, m in replies.items()}
         sensed = {vid: winner_properties(stims[vid], decisions[vid].winners, decisions[vid].prob_scale, self._area,
-                                         self._claim_share) for vid in decisions}
+                                         *self._claims) for vid in decisions}
         spec_s = [float(m.timing.get("speculation_s", 0.0)) for m in replies.values()]
         agent_s = [float(m.timing.get("act_s", 0.0)) for m in replies.values()]
         for vid in self.ids:

@@ -3,12 +3,15 @@ sensed cell that another sensed vessel lies nearer to than this one is that vess
 water first, and its PROB is scaled by the share. Geometry and PROB by hand; then the
 decision of a vessel that sees a patch another vessel is nearer to."""
 
+import math
+
 import numpy as np
 import pytest
 
 from org_agent.factory import make_org
 from org_agent.properties import P, PropertySpace
-from org_agent.sensing import SensedBatch, nearer_claims, stimulus_batch
+from org_agent.sensing import SensedBatch, claimants, nearer_claims, stimulus_batch
+from schemas.messages import StimuliMsg
 from schemas.scenario import OrgSpec, Scenario
 from world.world import Stimuli, VesselState, World
 
@@ -26,13 +29,15 @@ _CELLS = [
 _OTHERS = np.array([[10000.0, 0.0, 0.0], [0.0, -8000.0, 0.0]])
 
 
-def _stimuli(prob, others=_OTHERS):
+def _stimuli(prob, others=_OTHERS, others_vel=None):
     pos = np.array([c for c, _ in _CELLS]) * np.array([1000.0, 1000.0, 1.0])
     n = len(pos)
     dist = np.hypot(pos[:, 0], pos[:, 1])
-    vessel = VesselState(position=(0.0, 0.0, 0.0), velocity=(0.0, 399.6), heading_deg=90.0, sonar_depth_m=30.0)
+    vessel = VesselState(position=(0.0, 0.0, 0.0), velocity=(0.0, 399.6, 0.0), heading_deg=90.0, sonar_depth_m=30.0)
     return Stimuli(0, vessel, np.arange(n), pos, dist, np.zeros(n), np.zeros(n), np.zeros(n), np.asarray(prob, float),
-                   np.zeros(n, dtype=int), np.zeros(n, dtype=bool), np.asarray(others, float).reshape(-1, 3))
+                   np.zeros(n, dtype=int), np.zeros(n, dtype=bool), np.asarray(others, float).reshape(-1, 3),
+                   [f"v{k + 1}" for k in range(len(others))],
+                   np.zeros((len(others), 3)) if others_vel is None else np.asarray(others_vel, float))
 
 
 def test_a_cell_is_claimed_where_another_vessel_is_strictly_nearer():
@@ -70,10 +75,51 @@ def test_no_share_or_no_other_vessel_leaves_prob_as_sensed(share, others):
     np.testing.assert_array_equal(SensedBatch(stim, 1.5, None, share).source(c), np.minimum(p * 1.5, 1.0))
 
 
-def test_the_default_is_a_half_share():
-    assert OrgSpec().claim_nearer == 0.5
+def test_the_default_is_a_half_share_and_five_steps_ahead():
+    assert OrgSpec().claim_nearer == 0.5 and OrgSpec().claim_ahead_steps == 5
     with pytest.raises(ValueError, match="claim_nearer"):
         OrgSpec(claim_nearer=1.5)
+    with pytest.raises(ValueError, match="claim_ahead_steps"):
+        OrgSpec(claim_ahead_steps=-1)
+
+
+def test_another_vessel_claims_from_where_its_course_takes_it():
+    """The vessel at (10, 0) km sails west 0.4 km a step: five steps ahead it is at
+    (8, 0) km (the depth kept). The cell at (4.5, 0) km is 4.5 km from this vessel, 5.5
+    from the other and 3.5 from where the other will be: claimed with the look-ahead, not
+    without; the cell at (2, 0) (own 2, ahead 6) stays this vessel's either way."""
+    others, vel = np.array([[10000.0, 0.0, -5.0]]), np.array([[-400.0, 0.0, 0.0]])
+    np.testing.assert_array_equal(claimants(others, vel, 0), others)
+    np.testing.assert_allclose(claimants(others, vel, 5), [[10000.0, 0.0, -5.0], [8000.0, 0.0, -5.0]], rtol=0, atol=1e-9)
+    pos = np.array([[4500.0, 0.0, -30.0], [2000.0, 0.0, -30.0]])
+    dist = np.array([4500.0, 2000.0])
+    np.testing.assert_array_equal(nearer_claims(pos, dist, claimants(others, vel, 0)), [False, False])
+    np.testing.assert_array_equal(nearer_claims(pos, dist, claimants(others, vel, 5)), [True, False])
+    assert claimants(np.zeros((0, 3)), np.zeros((0, 3)), 5).shape == (0, 3)
+
+
+def test_prob_claimed_ahead_in_the_batch():
+    """The same in the sensed batch: share 0.5, the other's last step (0.4 km west) five
+    times ahead; the first cell of the hand-worked set, (2, 0) km, is 2 km from this
+    vessel and 6 km from (8, 0): unclaimed; (6, 0) was claimed already; (5, 0), a tie with
+    the other where it is, is 3 km from where it will be, and (5, 5), a tie too, 5.831
+    (own 7.071): both claimed now; (-4, 1) is 12.04 from (8, 0): still this vessel's."""
+    p = np.full(len(_CELLS), 0.4)
+    stim = _stimuli(p, _OTHERS, [[-400.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    c = PropertySpace.cols(P.PROB).start
+    got = SensedBatch(stim, 1.0, None, 0.5, 5).source(c)
+    expect = np.where([c for _, c in _CELLS], 0.2, 0.4)
+    expect[[2, 3]] = 0.2  # (5, 0) and (5, 5): claimed ahead
+    np.testing.assert_allclose(got, expect, rtol=1e-15, atol=0)
+    np.testing.assert_allclose(stimulus_batch(stim, 1.0, None, 0.5, 5).values[:, c], expect, rtol=1e-15, atol=0)
+
+
+def test_a_stimuli_message_with_velocities_that_do_not_match_the_vessels_is_refused():
+    stim = _stimuli(np.full(len(_CELLS), 0.4))
+    StimuliMsg.of("r1", stim)  # one velocity per other vessel: taken
+    stim.others_vel = np.zeros((1, 3))
+    with pytest.raises(ValueError, match="others_vel has shape"):
+        StimuliMsg.of("r1", stim)
 
 
 def _patch_world(share: float, sharing: str):
@@ -82,7 +128,8 @@ def _patch_world(share: float, sharing: str):
     sc = Scenario.model_validate({
         "name": "patch", "grid": {"size_m": [24000.0, 24000.0, 195.0], "prior": 0.2,
                                   "hotspots": [{"x_m": 15500.0, "y_m": 12500.0, "radius_m": 1500.0, "p": 0.9}]},
-        "sensing": {"t_physical_m": 3000.0}, "org": {"claim_nearer": share}, "speculation": {"enabled": False},
+        "sensing": {"t_physical_m": 3000.0}, "org": {"claim_nearer": share, "claim_ahead_steps": 0},
+        "speculation": {"enabled": False},
         "vessels": [{"id": "v0", "start_m": [18000.0, 12000.0, 0.0], "heading_deg": 90.0},
                     {"id": "v1", "start_m": [10000.0, 12000.0, 0.0], "heading_deg": 90.0}]})
     w = World(sc, sharing=sharing)
@@ -120,19 +167,23 @@ def _rich_patch() -> Scenario:
 
 
 def _check_claimed_record(run):
-    """v1's winners at iteration 0: marked claimed exactly when nearer v0's start than
-    v1's (x > 14 km, by hand), with PROB min(P_ND x scale, 1) x 0.5 then; at least one."""
+    """v1's winners at iteration 0: marked claimed exactly when nearer v0's start (18, 12)
+    km, or where its course takes v0 in five steps (heading north at 0.3996 km a step:
+    (18, 13.998) km), than v1's start (10, 12) km, with PROB min(P_ND x scale, 1) x 0.5
+    then; at least one is."""
     import json
 
     rows = [json.loads(line) for line in (run / "decisions.jsonl").read_text().splitlines()]
     d = next(r for r in rows if r["iteration"] == 0 and r["vessel"] == "v1")
     claimed = 0
     for s in d["stimuli"]:
-        x = s["pos"][0]
-        assert s.get("claimed", False) == (x > 14000.0)
-        share = 0.5 if x > 14000.0 else 1.0
+        x, y, _ = s["pos"]
+        mine = math.hypot(x - 10000.0, y - 12000.0)
+        theirs = min(math.hypot(x - 18000.0, y - 12000.0), math.hypot(x - 18000.0, y - 12000.0 - 5 * 399.6))
+        assert s.get("claimed", False) == (theirs < mine)
+        share = 0.5 if theirs < mine else 1.0
         assert s["prob_sensed"] == pytest.approx(min(s["prob"] * d["prob_scale"], 1.0) * share, abs=2e-6)
-        claimed += x > 14000.0
+        claimed += theirs < mine
     assert claimed >= 1
 
 

@@ -55,6 +55,8 @@ class Stimuli:
     rxss: np.ndarray  # (S,) bool, false target (return signal registered)
     others: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))  # other vessels within T_virtual
     other_ids: list = field(default_factory=list)
+    #: (K, 3) each other vessel's last step (its velocity per iteration, m), row by row with others
+    others_vel: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
     @property
     def n(self) -> int:
@@ -305,7 +307,7 @@ class World:
         # like any internal representation, within T_virtual; with sharing none a vessel
         # knows only what its own sensor reaches, those within T_physical (Table 3)
         reach = self.t_physical if self.sharing == "none" else self.t_virtual
-        others, other_ids = [], []
+        others, other_ids, others_vel = [], [], []
         # in vessel-id order; a speculation alternate's world holds its own vessel alone
         other_active = set(self.active) - {vid}
         for oid in (self.vessel_ids if other_active else ()):
@@ -314,13 +316,15 @@ class World:
                 if math.hypot(op[0] - st.position[0], op[1] - st.position[1]) <= reach:
                     others.append(op)
                     other_ids.append(oid)
+                    others_vel.append(self.vessels[oid].velocity)
         prob = self.view(vid).take(idx)  # a gather is a new array; take is the cheaper gather
         last = self.last_ping[vid] if self.sharing == "none" else self.last_ping_global
         if self.claims and self.sharing != "none":
             prob = self._claimed(vid, idx, prob)
         return Stimuli(self.iteration, st, idx, self.positions.take(idx, axis=0), dist, bearing, dtheta, se,
                        prob, last.take(idx), self.rxss.take(idx),
-                       np.asarray(others, dtype=float).reshape(-1, 3), other_ids)
+                       np.asarray(others, dtype=float).reshape(-1, 3), other_ids,
+                       np.asarray(others_vel, dtype=float).reshape(-1, 3))
 
     def _claimed(self, vid: str, idx: np.ndarray, prob: np.ndarray) -> np.ndarray:
         """``prob`` (of cells ``idx``) as the other vessels' next pings will leave it, each

@@ -60,7 +60,8 @@ def run_local(scenario, out_dir: str | Path, seed: int | None = None, iterations
                 if entry is not None:
                     rec.speculation(entry)
                 decisions[vid], moves[vid] = d, d.move
-                sensed[vid] = winner_properties(stim, d.winners, d.prob_scale, area, scenario.org.claim_nearer)
+                sensed[vid] = winner_properties(stim, d.winners, d.prob_scale, area, scenario.org.claim_nearer,
+                                                scenario.org.claim_ahead_steps)
             states = world.step(moves)
             for vid, ag in agents.items():
                 ag.learn(states[vid])

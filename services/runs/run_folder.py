@@ -75,21 +75,23 @@ def path_metrics(positions: list, headings: list) -> tuple[float, float]:
     return length, float(turns.mean()) if turns.size else 0.0
 
 
-def winner_properties(stim, winners, prob_scale: float = 1.0, area=None, claim_share: float = 1.0) -> list[dict]:
+def winner_properties(stim, winners, prob_scale: float = 1.0, area=None, claim_share: float = 1.0,
+                      claim_ahead: int = 0) -> list[dict]:
     """What the vessel sensed of each winning stimulus (flat cell indices ``winners``):
     the condition values its rules fired on; with ``area`` (x0, y0, x1, y1) also EDGE,
     the cell's distance from the nearest edge of the area. ``prob_sensed`` is PROB as the
     rules saw it: with ``claim_share`` below 1 (``org.claim_nearer``), a cell another
-    sensed vessel is nearer to is marked ``claimed`` and its PROB carries the share."""
-    from org_agent.sensing import edge_distance, nearer_claims
+    sensed vessel (or its position ``claim_ahead`` steps ahead) is nearer to is marked
+    ``claimed`` and its PROB carries the share."""
+    from org_agent.sensing import claimants, edge_distance, nearer_claims
 
     winners = np.asarray(winners, dtype=np.int64)
     if winners.size == 0 or stim.n == 0:
         return []
     k = np.searchsorted(stim.idx, winners)
     edge = edge_distance(stim.pos[k], area) if area is not None else None
-    claimed = nearer_claims(stim.pos[k], stim.dist[k], stim.others) if claim_share < 1.0 \
-        else np.zeros(k.size, dtype=bool)
+    claimed = nearer_claims(stim.pos[k], stim.dist[k], claimants(stim.others, stim.others_vel, claim_ahead)) \
+        if claim_share < 1.0 else np.zeros(k.size, dtype=bool)
     out = [{"cell": int(stim.idx[j]), "pos": [round(float(v), 3) for v in stim.pos[j]],
             "prob": round(float(stim.prob[j]), 6),
             "prob_sensed": round(min(float(stim.prob[j]) * prob_scale, 1.0) * (claim_share if c else 1.0), 6),
