@@ -91,6 +91,7 @@ def test_another_vessel_claims_from_where_its_course_takes_it():
     others, vel = np.array([[10000.0, 0.0, -5.0]]), np.array([[-400.0, 0.0, 0.0]])
     np.testing.assert_array_equal(claimants(others, vel, 0), others)
     np.testing.assert_allclose(claimants(others, vel, 5), [[10000.0, 0.0, -5.0], [8000.0, 0.0, -5.0]], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(claimants(others, vel, 1), [[10000.0, 0.0, -5.0], [9600.0, 0.0, -5.0]], rtol=0, atol=1e-9)
     pos = np.array([[4500.0, 0.0, -30.0], [2000.0, 0.0, -30.0]])
     dist = np.array([4500.0, 2000.0])
     np.testing.assert_array_equal(nearer_claims(pos, dist, claimants(others, vel, 0)), [False, False])
@@ -156,44 +157,78 @@ def test_a_vessel_leaves_the_patch_another_is_nearer_to(sharing):
     assert attended[0.5].sum() == (attended[1.0].sum() if sharing == "none" else 0)
 
 
-def _rich_patch() -> Scenario:
-    """A patch far richer than the prior (0.95 against 0.05), nearer v0 than v1."""
+def _rich_patch(ahead: int = 5, x_m: float = 15500.0, radius_m: float = 1500.0) -> Scenario:
+    """A patch far richer than the prior (0.95 against 0.05) at (``x_m``, 12.5 km); v0
+    heads west, toward v1 (0.3996 km a step: five steps ahead it is at (16.002, 12) km)."""
     return Scenario.model_validate({
         "name": "patch", "grid": {"size_m": [24000.0, 24000.0, 195.0], "prior": 0.05,
-                                  "hotspots": [{"x_m": 15500.0, "y_m": 12500.0, "radius_m": 1500.0, "p": 0.95}]},
+                                  "hotspots": [{"x_m": x_m, "y_m": 12500.0, "radius_m": radius_m, "p": 0.95}]},
         "sensing": {"t_physical_m": 3000.0}, "speculation": {"enabled": False}, "run": {"iterations": 2},
-        "vessels": [{"id": "v0", "start_m": [18000.0, 12000.0, 0.0], "heading_deg": 90.0},
+        "org": {"claim_ahead_steps": ahead},
+        "vessels": [{"id": "v0", "start_m": [18000.0, 12000.0, 0.0], "heading_deg": 180.0},
                     {"id": "v1", "start_m": [10000.0, 12000.0, 0.0], "heading_deg": 90.0}]})
 
 
+def _claimed_by_hand(x, y, ahead=True) -> bool:
+    """Nearer v0's start (18, 12) km, or (with ``ahead``) where five steps west take it,
+    (16.002, 12) km, than v1's start (10, 12) km."""
+    theirs = math.hypot(x - 18000.0, y - 12000.0)
+    if ahead:
+        theirs = min(theirs, math.hypot(x - (18000.0 - 5 * 399.6), y - 12000.0))
+    return theirs < math.hypot(x - 10000.0, y - 12000.0)
+
+
+def test_the_vessel_leaves_the_water_anothers_course_takes_it_to():
+    """v1 at iteration 0, v0 heading for it. Without the look-ahead most of v1's winners
+    lie where only v0's course claims (x = 13.5 km: nearer (16.002, 12) km than v1, not
+    nearer v0 now); with five steps ahead none do, and v1's sensing of v0's course is v0's
+    last step, (-399.6, 0) m."""
+    only_ahead = {}
+    for ahead in (0, 5):
+        sc = _rich_patch(ahead)
+        w = World(sc, sharing="map")
+        stim = w.sense("v1")
+        np.testing.assert_allclose(stim.others_vel, [[-399.6, 0.0, 0.0]], rtol=0, atol=1e-9)
+        d = make_org(sc, w, "v1").decide(stim)
+        at = {int(c): k for k, c in enumerate(stim.idx)}
+        xy = [stim.pos[at[int(c)], :2] for c in d.winners]
+        only_ahead[ahead] = sum(_claimed_by_hand(x, y) and not _claimed_by_hand(x, y, ahead=False) for x, y in xy)
+    assert only_ahead[0] >= 5
+    assert only_ahead[5] == 0
+
+
+def _record_patch() -> Scenario:
+    """A narrow patch at (13.6, 12.5) km, in the water only v0's course claims: rich
+    enough to win v1's attention although claimed."""
+    return _rich_patch(5, 13600.0, 600.0)
+
+
 def _check_claimed_record(run):
-    """v1's winners at iteration 0: marked claimed exactly when nearer v0's start (18, 12)
-    km, or where its course takes v0 in five steps (heading north at 0.3996 km a step:
-    (18, 13.998) km), than v1's start (10, 12) km, with PROB min(P_ND x scale, 1) x 0.5
-    then; at least one is."""
+    """v1's winners at iteration 0: marked claimed exactly as :func:`_claimed_by_hand`
+    says, with PROB min(P_ND x scale, 1) x 0.5 then; at least one is claimed only by v0's
+    course."""
     import json
 
     rows = [json.loads(line) for line in (run / "decisions.jsonl").read_text().splitlines()]
     d = next(r for r in rows if r["iteration"] == 0 and r["vessel"] == "v1")
-    claimed = 0
+    only_ahead = 0
     for s in d["stimuli"]:
         x, y, _ = s["pos"]
-        mine = math.hypot(x - 10000.0, y - 12000.0)
-        theirs = min(math.hypot(x - 18000.0, y - 12000.0), math.hypot(x - 18000.0, y - 12000.0 - 5 * 399.6))
-        assert s.get("claimed", False) == (theirs < mine)
-        share = 0.5 if theirs < mine else 1.0
+        mine = _claimed_by_hand(x, y)
+        assert s.get("claimed", False) == mine
+        share = 0.5 if mine else 1.0
         assert s["prob_sensed"] == pytest.approx(min(s["prob"] * d["prob_scale"], 1.0) * share, abs=2e-6)
-        claimed += theirs < mine
-    assert claimed >= 1
+        only_ahead += mine and not _claimed_by_hand(x, y, ahead=False)
+    assert only_ahead >= 1
 
 
 def test_a_run_records_a_claimed_winner_with_the_prob_its_rules_saw(tmp_path):
-    """decisions.jsonl and explain: the rich patch still draws v1 although v0 is nearer,
-    and the record says which winners were claimed and the PROB the rules saw."""
+    """decisions.jsonl and explain: the narrow patch still draws v1 although v0's course
+    claims it, and the record says which winners were claimed and the PROB the rules saw."""
     from services.runs.explain import explain_iteration
     from services.runs.local import run_local
 
-    run_local(_rich_patch(), tmp_path / "run", plots=False)
+    run_local(_record_patch(), tmp_path / "run", plots=False)
     _check_claimed_record(tmp_path / "run")
     assert "claimed: another vessel is nearer" in explain_iteration(tmp_path / "run", 0, "v1")
 
@@ -205,8 +240,8 @@ def test_over_zenoh_the_claims_decide_and_are_recorded_as_in_process(tmp_path):
     from services.launcher import run_distributed
     from services.runs.local import run_local
 
-    run_local(_rich_patch(), tmp_path / "local", plots=False)
-    run_distributed(_rich_patch(), tmp_path / "zenoh", plots=False)
+    run_local(_record_patch(), tmp_path / "local", plots=False)
+    run_distributed(_record_patch(), tmp_path / "zenoh", plots=False)
     _check_claimed_record(tmp_path / "zenoh")
     for f in ("trajectory.jsonl", "decisions.jsonl"):
         assert (tmp_path / "zenoh" / f).read_text() == (tmp_path / "local" / f).read_text(), f
