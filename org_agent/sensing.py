@@ -18,8 +18,8 @@ import numpy as np
 from org_agent.properties import EXTERNAL, N_PROPS, REACTIVE, VESSEL, P, PropertySpace
 from org_agent.symbols import PropertyObject, StimulusBatch
 
-__all__ = ["stimulus_batch", "SensedBatch", "area_of", "edge_distance", "nearer_claims", "claimants", "attention_focus",
-           "peer_batch", "boundary_images", "STIMULUS_PROPS", "PEER_TYPE"]
+__all__ = ["stimulus_batch", "SensedBatch", "area_of", "edge_distance", "nearer_claims", "claimants", "claim_weights",
+           "attention_focus", "peer_batch", "boundary_images", "STIMULUS_PROPS", "PEER_TYPE"]
 
 #: other searchers: vessels sensed nearby, and the ORG's images in the boundary
 PEER_TYPE = EXTERNAL | REACTIVE | VESSEL
@@ -68,7 +68,7 @@ def claimants(others, others_vel, ahead_steps: int) -> np.ndarray:
     return np.concatenate([others, ahead])
 
 
-def _claim_weights(stim, share: float, ahead_steps: int = 0) -> np.ndarray | None:
+def claim_weights(stim, share: float, ahead_steps: int = 0) -> np.ndarray | None:
     """(S,) the factor on each stimulus's PROB: ``share`` where another sensed vessel, or
     its position ``ahead_steps`` ahead on its course, is nearer (:func:`nearer_claims`,
     :func:`claimants`), 1 elsewhere; None when nothing is claimed."""
@@ -96,7 +96,7 @@ def stimulus_batch(stim, prob_scale: float = 1.0, area=None, claim_share: float 
     vals = np.zeros((S, PropertySpace.n_cols))
     vals[:, cols(P.DIST)] = stim.dist[:, None]
     vals[:, cols(P.POS)] = stim.pos
-    vals[:, cols(P.PROB)] = _prob(stim, prob_scale, _claim_weights(stim, claim_share, claim_ahead))[:, None]
+    vals[:, cols(P.PROB)] = _prob(stim, prob_scale, claim_weights(stim, claim_share, claim_ahead))[:, None]
     vals[:, cols(P.ITER)] = stim.last_iter[:, None]
     vals[:, cols(P.DTHETA)] = stim.dtheta[:, None]
     vals[:, cols(P.SIR)] = stim.se[:, None]
@@ -135,7 +135,7 @@ class SensedBatch:
         self._scale = prob_scale
         self._area = area
         self._share, self._ahead = claim_share, claim_ahead
-        self._w = _claim_weights(stim, claim_share, claim_ahead)
+        self._w = claim_weights(stim, claim_share, claim_ahead)
         self.n = stim.n
         self._src: dict = {}
         self._bounds: dict = {}

@@ -83,24 +83,22 @@ def winner_properties(stim, winners, prob_scale: float = 1.0, area=None, claim_s
     rules saw it: with ``claim_share`` below 1 (``org.claim_nearer``), a cell another
     sensed vessel (or its position ``claim_ahead`` steps ahead) is nearer to is marked
     ``claimed`` and its PROB carries the share."""
-    from org_agent.sensing import claimants, edge_distance, nearer_claims
+    from org_agent.sensing import claim_weights, edge_distance
 
     winners = np.asarray(winners, dtype=np.int64)
     if winners.size == 0 or stim.n == 0:
         return []
     k = np.searchsorted(stim.idx, winners)
     edge = edge_distance(stim.pos[k], area) if area is not None else None
-    claimed = nearer_claims(stim.pos[k], stim.dist[k], claimants(stim.others, stim.others_vel, claim_ahead)) \
-        if claim_share < 1.0 else np.zeros(k.size, dtype=bool)
+    w = claim_weights(stim, claim_share, claim_ahead)  # the factors SensedBatch gave PROB
+    w = np.ones(k.size) if w is None else w[k]
     out = [{"cell": int(stim.idx[j]), "pos": [round(float(v), 3) for v in stim.pos[j]],
             "prob": round(float(stim.prob[j]), 6),
-            "prob_sensed": round(min(float(stim.prob[j]) * prob_scale, 1.0) * (claim_share if c else 1.0), 6),
+            "prob_sensed": round(min(float(stim.prob[j]) * prob_scale, 1.0) * float(f), 6),
             "dist": round(float(stim.dist[j]), 3),
             "dtheta": round(float(stim.dtheta[j]), 4), "se": round(float(stim.se[j]), 4),
-            "last_iter": int(stim.last_iter[j]), "rxss": bool(stim.rxss[j])} for j, c in zip(k, claimed)]
-    for s, c in zip(out, claimed):
-        if c:
-            s["claimed"] = True
+            "last_iter": int(stim.last_iter[j]), "rxss": bool(stim.rxss[j]), **({"claimed": True} if f != 1.0 else {})}
+           for j, f in zip(k, w)]
     if edge is not None:
         for s, e in zip(out, edge):
             s["edge"] = round(float(e), 3)
