@@ -16,12 +16,17 @@ def space_for(scenario, table, sweep_width: float | None = None, sir_reach: floa
 
 
 def sir_reach_for(scenario, world, vessel_id: str) -> float:
-    """The SE instinct 4 aims at: what the favourable ``org.sir_reach_quantile`` of
-    geometries keeps at the reach (:func:`world.sweep.se_at_reach`), floored at 0 dB (the
-    SE where Pd(SE) is steepest), so a sonar whose SE falls below 0 inside its reach
-    keeps the instinct's 0 dB (docs/notes-search.md section 37)."""
+    """The SE instinct 4 aims at: for a vessel searching alone, what the favourable
+    ``org.sir_reach_quantile`` of geometries keeps at the reach
+    (:func:`world.sweep.se_at_reach`), floored at 0 dB (the SE where Pd(SE) is steepest),
+    so a sonar whose SE falls below 0 inside its reach keeps the instinct's 0 dB. A
+    fleet's vessels keep 0 dB: the far water's pull is what spreads them, and aimed at
+    the reach, far water another vessel claims ranks below cleared water at the aim
+    (docs/notes-search.md section 37)."""
     from world.sweep import se_at_reach
 
+    if len(scenario.vessels) > 1:
+        return 0.0
     return max(0.0, se_at_reach(world, vessel_id, scenario.org.sir_reach_quantile))
 
 

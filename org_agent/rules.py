@@ -21,8 +21,9 @@ INTENT properties are effects that map to no motor function; they say what a rul
 ``instinct4`` is the designer's reduction instinct (not the seed's, docs/notes-search.md
 section 10): P_ND very large where the sonar's signal excess is ``sir_reach``: 0 dB, the
 Pd = 0.5 range where Pd(SE) is steepest, so a step toward the cell gains the most
-detection probability; or, for a sonar whose reach cuts it off while it still detects
-well, the SE its favourable geometries keep at the reach (section 37 there).
+detection probability; or, for a vessel searching alone with a sonar whose reach cuts it
+off while it still detects well, the SE its favourable geometries keep at the reach
+(section 37 there).
 ``edge`` is the designer's edge instinct (section 13 there): P_ND very large at the
 area's edge (the EDGE property) half T_physical away.
 """
@@ -49,8 +50,9 @@ INSTINCTS = {
     # default TS mean 0: the cells whose detection a step toward them improves the most.
     # Where the favourable geometries' SE = 0 contour lies beyond T_physical (no ping
     # reaches it), the step that gains the most is the one that brings a cell inside the
-    # reach, so the instinct aims at the SE there: sir_reach = max(0, that SE)
-    # (org_agent.factory.sir_reach_for; docs/notes-search.md section 37)
+    # reach, so a vessel searching alone aims at the SE there: sir_reach = max(0, that SE)
+    # (org_agent.factory.sir_reach_for; a fleet's vessels keep 0 dB; docs/notes-search.md
+    # section 37)
     "instinct4": "IF prob IS large_pos AND sir IS sir_reach THEN ddist IS large_neg INTENT dprob IS large_neg",
     # the designer's edge instinct: unsearched water at the area's edge about half
     # T_physical away draws the vessel in, so the strip along the edge is swept on the

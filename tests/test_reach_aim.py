@@ -1,6 +1,7 @@
-"""Instinct 4's aim, ``sir_reach`` (docs/notes-search.md section 37): the SE the
-favourable share of geometries keeps at T_physical, floored at 0 dB. Worked out by hand
-on SE tables built for the purpose: SE falls 5 dB per km and differs by bearing only."""
+"""Instinct 4's aim, ``sir_reach`` (docs/notes-search.md section 37): for a vessel
+searching alone, the SE the favourable share of geometries keeps at T_physical, floored at
+0 dB; 0 dB in a fleet. Worked out by hand on SE tables built for the purpose: SE falls
+5 dB per km and differs by bearing (and, in one, by target depth)."""
 
 import math
 
@@ -19,9 +20,10 @@ from world.world import World
 OFFSETS = np.array([20.0, 24.0, 28.0, 32.0])
 
 
-def _table(offsets=OFFSETS, size=16000.0) -> SETable:
-    """SE = offset(azimuth) - 5 dB/km x range, the same at every platform position,
-    sonar depth and target depth; ranges 250, 750, ... m, so 3000 m falls between two."""
+def _table(offsets=OFFSETS, size=16000.0, depth_offsets=None) -> SETable:
+    """SE = offset(azimuth) - 5 dB/km x range (+ depth_offsets by target depth), the same
+    at every platform position and sonar depth; ranges 250, 750, ... m, so 3000 m falls
+    between two."""
     ranges = 500.0 * (np.arange(30) + 0.5)
     depths = 15.0 * (np.arange(13) + 1.0)
     px = py = np.array([size / 4, 3 * size / 4])
@@ -30,17 +32,20 @@ def _table(offsets=OFFSETS, size=16000.0) -> SETable:
     se = np.asarray(offsets, dtype=float)[None, None, None, :, None, None] - 5e-3 * ranges[None, None, None, None, :,
                                                                                          None]
     se = np.broadcast_to(se, (2, 2, 2, 4, 30, 13)).copy()
+    if depth_offsets is not None:
+        se += np.asarray(depth_offsets, dtype=float)
     return SETable(px, py, sd, az, ranges, depths, se, source="test")
 
 
-def _scenario(t_phys=3000.0, quantile=None, start=(8000.0, 8000.0)):
+def _scenario(t_phys=3000.0, quantile=None, fleet=1):
     org = {}
     if quantile is not None:
         org["sir_reach_quantile"] = quantile
     return Scenario.model_validate({
         "sensing": {"t_physical_m": t_phys, "t_virtual_m": 16000.0}, "org": org,
         "speculation": {"enabled": False},
-        "vessels": [{"id": "v0", "start_m": [start[0], start[1], 0.0], "heading_deg": 90.0}]})
+        "vessels": [{"id": f"v{i}", "start_m": [8000.0 + 2000.0 * i, 8000.0, 0.0], "heading_deg": 90.0}
+                    for i in range(fleet)]})
 
 
 def test_the_se_at_the_reach_by_hand():
@@ -58,6 +63,13 @@ def test_the_se_at_the_reach_by_hand():
     assert se_at_reach(World(_scenario(5000.0), table=_table()), quantile=0.9) == pytest.approx(7.0, abs=1e-9)
     with pytest.raises(ValueError, match="quantile"):
         se_at_reach(w, quantile=1.5)
+    # every target depth counts: the deepest of 13 levels 40 dB up holds 1/13 = 7.7 % of
+    # the samples, so the 0.95 quantile is there: 15 - 15 + 40 dB; the 0.9 one is 0 dB
+    deep = np.zeros(13)
+    deep[-1] = 40.0
+    wd = World(_scenario(), table=_table(np.full(4, 15.0), depth_offsets=deep))
+    assert se_at_reach(wd, quantile=0.95) == pytest.approx(40.0, abs=1e-9)
+    assert se_at_reach(wd, quantile=0.9) == pytest.approx(0.0, abs=1e-9)
 
 
 def test_sir_reach_is_floored_at_the_steepest_pd():
@@ -132,13 +144,22 @@ def _instinct_labels(org) -> list[str]:
 
 def test_the_edge_instinct_is_left_out_where_instinct4_aims_at_the_reach():
     """Aimed at the reach, instinct 4 sweeps the edge strip itself: the ORG learns no edge
-    instinct beside it. Aimed at 0 dB it does, and so does an ORG without instinct 4."""
+    instinct beside it. Aimed at 0 dB it does (a fleet's vessels always), and so does an
+    ORG without instinct 4."""
     near = _scenario(3000.0)
     org = make_org(near, World(near, table=_table()), "v0")
     assert org.space.sir_reach > 0 and _instinct_labels(org) == ["instinct4"]
     far = _scenario(6000.0)
     org = make_org(far, World(far, table=_table(OFFSETS - 10.0)), "v0")
     assert org.space.sir_reach == 0.0 and _instinct_labels(org) == ["instinct4", "edge"]
+    # a fleet's vessels keep 0 dB and the edge instinct, whatever their sonar
+    fleet = _scenario(3000.0, fleet=2)
+    w = World(fleet, table=_table())
+    for vid in ("v0", "v1"):
+        assert se_at_reach(w, vid) == pytest.approx(17.0) and sir_reach_for(fleet, w, vid) == 0.0
+        org = make_org(fleet, w, vid)
+        assert org.space.sir_reach == 0.0 and _instinct_labels(org) == ["instinct4", "edge"]
+        assert parse_rule("instinct4", org.space, origin="instinct").condition.get(P.SIR) == 0.0
     seed = Scenario.model_validate({**near.model_dump(mode="json"),
                                     "org": {"instincts": ["instinct3", "edge"]}})
     org = make_org(seed, World(seed, table=_table()), "v0")
