@@ -288,7 +288,8 @@ def test_random_cases_replace_the_files_cases_with_fresh_scenarios(tmp_path):
     T_physical (fullswath.toml's list, and the 3 km seeds from 175: 175, 178, 179, 180, 182)."""
     from importlib import resources
 
-    from services.bench.suite import parse_random, random_cases
+    from services.bench.suite import parse_agents, parse_random, random_cases
+    from world.scenario_random import random_scenario
 
     (tmp_path / "tiny.toml").write_text(TINY_SCENARIO)
     f = tmp_path / "suite.toml"
@@ -309,6 +310,19 @@ def test_random_cases_replace_the_files_cases_with_fresh_scenarios(tmp_path):
             parse_random(bad)
     with pytest.raises(SuiteError, match="3000, 5000, 6000"):
         random_cases(suite, 0, 1, 4000.0)
+    # fleet sizes: seeds 541-559 hold K = 2 3 3 1 2 3 2 2 2 4 3 1 3 4 3 1 2 4 4 with T_physical
+    # 5 3 3 6 6 3 6 6 5 5 6 3 5 5 5 3 6 5 5 km, so the lone vessels are 544, 552, 556 and the
+    # lone ones with a 3 km sonar 552 and 556; fleets of 4 with a 5 km sonar 550, 554, 558
+    assert [len(random_scenario(s).vessels) for s in range(541, 560)] == [2, 3, 3, 1, 2, 3, 2, 2, 2, 4, 3, 1, 3, 4, 3,
+                                                                          1, 2, 4, 4]
+    assert [c.random_seed for c in random_cases(suite, 541, 3, agents={1})] == [544, 552, 556]
+    assert [c.random_seed for c in random_cases(suite, 541, 2, 3000.0, {1})] == [552, 556]
+    assert [c.random_seed for c in random_cases(suite, 541, 3, 5000.0, {4})] == [550, 554, 558]
+    assert [c.random_seed for c in random_cases(suite, 541, 4, agents={1, 4})] == [544, 550, 552, 554]
+    assert parse_agents("1") == {1} and parse_agents("2, 3,4") == {2, 3, 4}
+    for bad in ("", "0", "x", "1,-2", "1.5"):
+        with pytest.raises(SuiteError, match="fleet sizes"):
+            parse_agents(bad)
 
 
 def test_bench_random_runs_the_fresh_scenarios_and_not_the_files(tmp_path, capsys):
@@ -328,6 +342,16 @@ def test_bench_random_runs_the_fresh_scenarios_and_not_the_files(tmp_path, capsy
     assert res["description"].endswith("[cases: --random 181:2 --random-reach 6000, seeds 181, 185]")
     assert main(["bench", "--suite", str(f), "--random-reach", "3000", "--out", str(tmp_path / "o2")]) == 2
     assert "give --random too" in capsys.readouterr().err
+    assert main(["bench", "--suite", str(f), "--random", "541:1", "--random-agents", "1", "--out",
+                 str(tmp_path / "o6"), "--json"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert [(c["name"], c["agents"]) for c in res["cases"]] == [("random-544", 1)]
+    assert res["description"].endswith("[cases: --random 541:1 --random-agents 1, seeds 544]")
+    assert main(["bench", "--suite", str(f), "--random-agents", "1", "--out", str(tmp_path / "o4")]) == 2
+    assert "give --random too" in capsys.readouterr().err
+    assert main(["bench", "--suite", str(f), "--random", "541:1", "--random-agents", "one", "--out",
+                 str(tmp_path / "o5")]) == 2
+    assert "fleet sizes" in capsys.readouterr().err
     assert main(["bench", "--suite", str(f), "--random", "12", "--out", str(tmp_path / "o3")]) == 2
     assert "FROM:N" in capsys.readouterr().err
 

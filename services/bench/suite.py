@@ -269,23 +269,40 @@ def parse_random(spec: str) -> tuple[int, int]:
     return first_i, n_i
 
 
-def random_cases(suite: Suite, first: int, n: int, reach_m: float | None = None) -> list:
+def parse_agents(spec: str) -> set[int]:
+    """``K,K,...`` (``--random-agents``) as a set of fleet sizes."""
+    try:
+        ks = {int(x) for x in str(spec).split(",") if x.strip()}
+    except ValueError:
+        ks = set()
+    if not ks or min(ks) < 1:
+        raise SuiteError(f"--random-agents {spec!r}: give fleet sizes >= 1, comma-separated, e.g. 1 or 2,3,4")
+    return ks
+
+
+def random_cases(suite: Suite, first: int, n: int, reach_m: float | None = None,
+                 agents: set[int] | None = None) -> list:
     """The suite's cases replaced by ``n`` random hot-spot scenarios
     (:func:`world.scenario_random.random_scenario`): the seeds from ``first`` on, or with
-    ``reach_m`` the first ``n`` of them whose T_physical is ``reach_m``. Each takes the
-    suite's run seeds, ``org_defaults``, ``starts`` and every planner: scenarios no choice
-    has seen, for judging a change beside the declared sets."""
+    ``reach_m`` the first ``n`` of them whose T_physical is ``reach_m``, with ``agents``
+    the first whose fleet size is one of those. Each takes the suite's run seeds,
+    ``org_defaults``, ``starts`` and every planner: scenarios no choice has seen, for
+    judging a change beside the declared sets."""
     from world.scenario_random import random_scenario
 
     if reach_m is not None and float(reach_m) not in RANDOM_REACHES_M:
         raise SuiteError(f"--random-reach {reach_m:g}: random scenarios have T_physical "
                          f"{', '.join(f'{r:g}' for r in RANDOM_REACHES_M)} m")
+    picked = " and ".join(x for x in (f"T_physical {reach_m:g} m" if reach_m is not None else "",
+                                      f"fleet sizes {sorted(agents)}" if agents else "") if x)
     seeds, s = [], int(first)
     while len(seeds) < n:
-        if reach_m is not None and s - first >= RANDOM_SCAN:
-            raise SuiteError(f"--random-reach {reach_m:g}: only {len(seeds)} of {n} scenarios with that reach "
+        if picked and s - first >= RANDOM_SCAN:
+            raise SuiteError(f"--random {first}:{n}: only {len(seeds)} of {n} scenarios with {picked} "
                              f"among seeds {first}-{s - 1}")
-        if reach_m is None or random_scenario(s).sensing.t_physical_m == float(reach_m):
+        sc = random_scenario(s) if picked else None
+        if sc is None or ((reach_m is None or sc.sensing.t_physical_m == float(reach_m))
+                          and (not agents or len(sc.vessels) in agents)):
             seeds.append(s)
         s += 1
     return [Case(f"random-{s}", random_seed=s, seeds=list(suite.seeds), base_dir=str(Path(suite.path).parent),
@@ -788,7 +805,7 @@ def _run_key(r: dict) -> str:
 def suite_cli(args) -> int:
     """``orgsearch bench --suite [FILE] [--out DIR] [--json] [--jobs N] [--keep-runs]
     [--cases A,B] [--planners P,Q] [--seeds 0,1] [--starts N] [--random FROM:N
-    [--random-reach M]]``."""
+    [--random-reach M] [--random-agents K,K]]``."""
     split = lambda s: [x.strip() for x in s.split(",") if x.strip()] if s else None
     path = None if args.suite in (None, "default") else args.suite
     suite = load_suite(path)
@@ -796,12 +813,17 @@ def suite_cli(args) -> int:
         # the file's cases give way (run_suite then drops its comparisons, which name them)
         first, n = parse_random(args.random)
         reach = getattr(args, "random_reach", None)
-        suite.cases = random_cases(suite, first, n, reach)
+        agents_spec = getattr(args, "random_agents", None)
+        agents = parse_agents(agents_spec) if agents_spec is not None else None
+        suite.cases = random_cases(suite, first, n, reach, agents)
         suite.description = (f"{suite.description} [cases: --random {first}:{n}"
-                             f"{f' --random-reach {reach:g}' if reach is not None else ''}, seeds "
+                             f"{f' --random-reach {reach:g}' if reach is not None else ''}"
+                             f"{f' --random-agents {agents_spec}' if agents else ''}, seeds "
                              f"{', '.join(str(c.random_seed) for c in suite.cases)}]").strip()
     elif getattr(args, "random_reach", None) is not None:
         raise SuiteError("--random-reach picks among the scenarios of --random FROM:N; give --random too")
+    elif getattr(args, "random_agents", None) is not None:
+        raise SuiteError("--random-agents picks among the scenarios of --random FROM:N; give --random too")
     out = Path(args.out) if args.out else Path("bench-suite")
     seeds = [int(s) for s in split(args.seeds)] if getattr(args, "seeds", None) else None
     result = run_suite(suite, out, jobs=args.jobs, progress=not args.json, keep_runs=args.keep_runs,

@@ -44,6 +44,8 @@ def add_subcommands(sub) -> None:
                         "planners, variants and run seeds), to judge a change on scenarios no choice has seen")
     p.add_argument("--random-reach", type=float, default=None, metavar="M",
                    help="suite, with --random: only random scenarios with this T_physical (3000, 5000 or 6000 m)")
+    p.add_argument("--random-agents", default=None, metavar="K,K,...",
+                   help="suite, with --random: only random scenarios with these fleet sizes (e.g. 1, or 2,3,4)")
     p.add_argument("--starts", type=int, default=None, metavar="N",
                    help="suite: N runs per planner and seed, the unmoved start and starts moved 1 m (1-5)")
     p.add_argument("--agents", type=int, default=None)
