@@ -26,7 +26,7 @@ from org_agent.longterm import (current_waypoint, goal_from_stimulus, longterm_r
                                static_goal)
 from org_agent.memory import Core
 from org_agent.properties import EXTERNAL, INTERNAL, LONGTERM, REACTIVE, P, PropertySpace
-from org_agent.rules import parse_rule, rule_text
+from org_agent.rules import instincts_for, parse_rule, rule_text
 from org_agent.sensing import PEER_TYPE, SensedBatch, area_of, attention_focus, peer_batch
 from org_agent.symbols import PropertyObject
 from schemas.scenario import SEED_LONGTERM_RULE, Scenario
@@ -105,7 +105,7 @@ class Org:
         self.core = Core(space, o.max_rt_clusters + len(separation), o.max_lt_clusters + lt_extra,
                          o.expansion_threshold, o.expansion_decay, o.variant)
         if designer_rules:
-            _learn_rules(self.core, o.instincts, EXTERNAL | REACTIVE, "instinct")
+            _learn_rules(self.core, instincts_for(o.instincts, space), EXTERNAL | REACTIVE, "instinct")
             _learn_rules(self.core, separation, PEER_TYPE, "instinct")
             _learn_rules(self.core, lt_rules, EXTERNAL | LONGTERM, "rule")
             for xyz in o.static_goals:
@@ -348,7 +348,7 @@ class Org:
                 "iteration": self.iteration,
                 "speculations": self.speculations, "alternates_adopted": self.alternates_adopted,
                 "vessel_id": self.vessel_id, "vessel_index": self.vessel_index, "seed": self.seed,
-                "sweep_width_m": self.space.sweep_width}
+                "sweep_width_m": self.space.sweep_width, "sir_reach_db": self.space.sir_reach}
 
     def load_state(self, state: dict) -> None:
         self.adopt(state["knowledge"])

@@ -119,6 +119,9 @@ class PropertySpace:
     t_virtual: float
     #: the sonar's sweep width W (world.sweep), the rule language's ``sweep_width``
     sweep_width: float = 0.0
+    #: the SE instinct 4 aims at (world.sweep.se_at_reach, floored at 0 dB), the rule
+    #: language's ``sir_reach``: 0 where the sonar's SE falls below 0 inside its reach
+    sir_reach: float = 0.0
 
     start = np.cumsum([0] + [SIZES[p] for p in P])[:-1]
     prop_of_col = np.repeat(np.arange(N_PROPS), [SIZES[p] for p in P])
@@ -126,10 +129,11 @@ class PropertySpace:
 
     @classmethod
     def from_scenario(cls, scenario, se_min: float, se_max: float,
-                      sweep_width: float | None = None) -> "PropertySpace":
+                      sweep_width: float | None = None, sir_reach: float = 0.0) -> "PropertySpace":
         """Ranges from the scenario; ``org.variant = "listing"`` gives THETA' the
         listing's missing range (lo = hi = 0, so its membership is 0 off dead-ahead).
-        ``sweep_width``: the sonar's W (default 2 T_physical, a cookie cutter's)."""
+        ``sweep_width``: the sonar's W (default 2 T_physical, a cookie cutter's);
+        ``sir_reach``: the SE instinct 4 aims at (dB, default 0)."""
         sx, sy, sz = scenario.grid.size_m
         s = scenario.physics.step_m
         gain = scenario.sonar.directional_gain_db
@@ -162,7 +166,7 @@ class PropertySpace:
         mf = np.full(cls.n_cols, GAUSSIAN)
         tp = scenario.sensing.t_physical_m
         return cls(lo, hi, sigma, mf, s, tp, scenario.sensing.t_virtual_m,
-                   float(sweep_width) if sweep_width else 2.0 * tp)
+                   float(sweep_width) if sweep_width else 2.0 * tp, float(sir_reach))
 
     @classmethod
     def cols(cls, p: P) -> slice:

@@ -11,15 +11,19 @@ large_neg INTENT dprob IS large_neg`` (instinct 3). Keywords are case-insensitiv
 Properties are the names of :class:`org_agent.properties.P` (``prob``, ``dprob``,
 ``dist``, ``ddist``, ``dtheta``, ``sir``, ``iter``, ``pos`` ...). Values are a set name
 (``large_neg`` ... ``large_pos``), a number, ``t_physical``/``t_virtual``/``sweep_width``
-or a multiple of one (``0.5*t_physical``), or ``x,y,z`` for ``pos``. In a condition a set name is the support of the membership function, the
+or a multiple of one (``0.5*t_physical``), ``sir_reach`` (the SE instinct 4 aims at, dB),
+or ``x,y,z`` for ``pos``. In a condition a set name is the support of the membership function, the
 set's value times the property's upper range (the note in Instinct.m): ``prob IS
 large_pos`` is P_ND = 1, ``dtheta IS zero`` is 1.8 degrees. In an effect a derivative
 property takes a normalised value in [-1, 1] that is scaled by its range when applied.
 INTENT properties are effects that map to no motor function; they say what a rule is for.
 ``instinct1``, ``instinct2`` and ``instinct3`` stand for the seed's three instincts;
 ``instinct4`` is the designer's reduction instinct (not the seed's, docs/notes-search.md
-section 10): P_ND very large where the sonar's signal excess is 0 dB, the Pd = 0.5 range
-where Pd(SE) is steepest, so a step toward the cell gains the most detection probability.
+section 10): P_ND very large where the sonar's signal excess is ``sir_reach``: 0 dB, the
+Pd = 0.5 range where Pd(SE) is steepest, so a step toward the cell gains the most
+detection probability; or, for a vessel searching alone with a sonar whose reach cuts it
+off while it still detects well, the SE its favourable geometries keep at the reach
+(section 37 there).
 ``edge`` is the designer's edge instinct (section 13 there): P_ND very large at the
 area's edge (the EDGE property) half T_physical away.
 """
@@ -34,7 +38,7 @@ from org_agent.properties import (EXTERNAL, INTERNAL, LONGTERM, MOTOR, NAMES, RE
                                   PropertySpace, is_derivative, prop_by_name)
 from org_agent.symbols import MemoryObject, PropertyObject
 
-__all__ = ["RuleError", "parse_rule", "rule_text", "check_rules", "INSTINCTS"]
+__all__ = ["RuleError", "parse_rule", "rule_text", "check_rules", "INSTINCTS", "instincts_for"]
 
 INSTINCTS = {
     "instinct1": "IF prob IS large_pos THEN ddist IS large_neg INTENT dprob IS large_neg",
@@ -43,8 +47,13 @@ INSTINCTS = {
                   "THEN ddist IS large_neg INTENT dprob IS large_neg"),
     # the designer's (not the seed's): the expected reduction Pd x P_ND through the SIR
     # property. SE = 0 is where Pd(SE) = Phi((SE + TS mean) / sigma) is steepest at the
-    # default TS mean 0: the cells whose detection a step toward them improves the most
-    "instinct4": "IF prob IS large_pos AND sir IS 0 THEN ddist IS large_neg INTENT dprob IS large_neg",
+    # default TS mean 0: the cells whose detection a step toward them improves the most.
+    # Where the favourable geometries' SE = 0 contour lies beyond T_physical (no ping
+    # reaches it), the step that gains the most is the one that brings a cell inside the
+    # reach, so a vessel searching alone aims at the SE there: sir_reach = max(0, that SE)
+    # (org_agent.factory.sir_reach_for; a fleet's vessels keep 0 dB; docs/notes-search.md
+    # section 37)
+    "instinct4": "IF prob IS large_pos AND sir IS sir_reach THEN ddist IS large_neg INTENT dprob IS large_neg",
     # the designer's edge instinct: unsearched water at the area's edge about half
     # T_physical away draws the vessel in, so the strip along the edge is swept on the
     # way, not left for the end (instinct 4 keeps unsearched water at the sonar's fringe
@@ -53,6 +62,19 @@ INSTINCTS = {
     "edge": ("IF prob IS large_pos AND edge IS 0 AND dist IS 0.5*t_physical "
              "THEN ddist IS large_neg INTENT dprob IS large_neg"),
 }
+
+
+def instincts_for(texts, space: PropertySpace) -> list[str]:
+    """The instincts an ORG learns from ``org.instincts``: every one, except the edge
+    instinct beside instinct 4 when instinct 4 aims at the reach (``sir_reach`` > 0). The
+    edge instinct sweeps the strip along the edge that instinct 4's 0 dB aim leaves at the
+    sonar's fringe; aimed at the reach, instinct 4 sweeps that strip itself, and the edge
+    instinct would only draw the vessel to half T_physical off the edge, its swath half
+    outside the area (docs/notes-search.md section 37)."""
+    names = [t.strip().lower() for t in texts]
+    if space.sir_reach > 0 and "instinct4" in names:
+        return [t for t, n in zip(texts, names) if n != "edge"]
+    return list(texts)
 
 
 class RuleError(ValueError):
@@ -81,9 +103,10 @@ def _type_of(words: list[str], default: int, rule: str) -> int:
     return t
 
 
-#: the ranges of the scenario a value may name, alone or as a multiple ("0.5*t_physical")
+#: the ranges of the scenario and the sonar a value may name, alone or as a multiple
+#: ("0.5*t_physical"); ``sir_reach`` is a signal excess (dB), instinct 4's aim
 _RANGES = {"t_physical": lambda s: s.t_physical, "t_virtual": lambda s: s.t_virtual,
-           "sweep_width": lambda s: s.sweep_width}
+           "sweep_width": lambda s: s.sweep_width, "sir_reach": lambda s: s.sir_reach}
 
 
 def _value(p: P, text: str, space: PropertySpace, in_condition: bool, rule: str):
@@ -110,7 +133,7 @@ def _value(p: P, text: str, space: PropertySpace, in_condition: bool, rule: str)
         nums = [float(x) for x in parts]
     except ValueError:
         raise RuleError(f"rule {rule!r}: {text!r} is not a set ({', '.join(SETS)}), a number, "
-                        f"t_physical, t_virtual or sweep_width (or a multiple: 0.5*t_physical)") from None
+                        f"t_physical, t_virtual, sweep_width or sir_reach (or a multiple: 0.5*t_physical)") from None
     if len(nums) == 1:
         nums = nums * size
     if len(nums) != size:

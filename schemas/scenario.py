@@ -312,6 +312,12 @@ class OrgSpec(_Model):
     #: its position this many steps ahead (its last step repeated) than this vessel is
     #: claimed as well; 0: from where it is only (docs/notes-search.md section 36)
     claim_ahead_steps: int = Field(5, ge=0, le=50)
+    #: instinct 4's aim for a vessel searching alone, ``sir_reach``: the SE this share of
+    #: geometries stays below at T_physical (the SE table over positions, bearings and
+    #: target depths), floored at 0 dB. A sonar that still detects well at its reach
+    #: (T_physical 3 km: +6.3 dB) aims there, so its passes abut; one whose SE falls below 0
+    #: inside its reach keeps 0 dB, and so do a fleet's vessels (docs/notes-search.md 37)
+    sir_reach_quantile: float = Field(0.95, ge=0, le=1)
     #: with ``map+rules``: each new dynamic long-term goal (VI.C.1) is offered to the other
     #: vessels with the fresh rules, and they LEARN it into their long-term rows
     share_goals: bool = False

@@ -30,7 +30,8 @@ def _scenario(**org):
 
 def test_the_shipped_rules_are_instinct4_the_edge_instinct_and_the_designers_longterm_rule():
     assert OrgSpec().instincts == ["instinct4", "edge"] and OrgSpec().longterm_rules == [LONGTERM_RULE]
-    assert INSTINCTS["instinct4"] == "IF prob IS large_pos AND sir IS 0 THEN ddist IS large_neg INTENT dprob IS large_neg"
+    assert INSTINCTS["instinct4"] == ("IF prob IS large_pos AND sir IS sir_reach THEN ddist IS large_neg "
+                                      "INTENT dprob IS large_neg")
     assert INSTINCTS["edge"] == ("IF prob IS large_pos AND edge IS 0 AND dist IS 0.5*t_physical "
                                  "THEN ddist IS large_neg INTENT dprob IS large_neg")
     # the paper's scenarios reproduce the seed: its instinct, its long-term rule and its

@@ -171,7 +171,7 @@ def test_bad_value_messages_name_the_rule_and_the_choices(space):
     for text in ("IF prob IS huge THEN ddist IS 1", "IF prob IS 1 THEN ddist IS huge",
                  "IF prob IS 1 THEN ddist IS 1 INTENT dprob IS huge"):
         msg = (f"rule {text!r}: 'huge' is not a set (large_neg, medium_neg, small_neg, zero, small_pos, "
-               "medium_pos, large_pos), a number, t_physical, t_virtual or sweep_width")
+               "medium_pos, large_pos), a number, t_physical, t_virtual, sweep_width or sir_reach")
         with pytest.raises(RuleError, match=re.escape(msg)):
             parse_rule(text, space)
 

@@ -52,7 +52,7 @@ import numpy as np
 from world.detection import directional_gain
 
 __all__ = ["SweepWidth", "lateral_range_curve", "se_many", "sweep_width", "widest_sweep", "sweep_width_estimate",
-           "bound_t90", "prior_area_90"]
+           "se_at_reach", "bound_t90", "prior_area_90"]
 
 
 @dataclass
@@ -220,6 +220,29 @@ def sweep_width_estimate(world, vessel_id: str | None = None) -> float:
     depth = world.vessels[vid].sonar_depth_m
     return sweep_width(world, depth, headings=(0.0, 90.0), max_points=2, phases=2,
                        dx_m=float(world.t_physical) / 40.0).width_m
+
+
+def se_at_reach(world, vessel_id: str | None = None, quantile: float = 0.95) -> float:
+    """The ``quantile`` of the signal excess at the sonar's reach (dB, the table's, before
+    the array's gain): the SE table at range T_physical over its platform positions,
+    azimuths and target depths, at the vessel's sonar depth. At 0.95 it is the SE that
+    the most favourable 5 % of geometries exceed there. Where it is above 0 dB the reach
+    cuts the sonar off while it still detects well (the SE = 0 contour of those
+    geometries lies beyond the reach, in water no ping reaches); the ORG's instinct 4
+    then aims at it (``sir_reach``, org_agent.factory.sir_reach_for)."""
+    if not 0.0 <= quantile <= 1.0:
+        raise ValueError(f"se_at_reach: quantile {quantile!r} is not in [0, 1]")
+    t = world.table
+    vid = vessel_id if vessel_id is not None else world.vessel_ids[0]
+    px, py = np.meshgrid(t.platform_x, t.platform_y, indexing="ij")
+    nd = t.se.shape[-1]
+    # the table's azimuths as atan2 bearings (counter-clockwise from east), one per column
+    bearings = np.mod(np.asarray(t.azimuths_deg, dtype=float) + 90.0, 360.0)
+    b, d = np.meshgrid(bearings, np.arange(nd), indexing="ij")
+    n = px.size
+    se = se_many(t, px.ravel(), py.ravel(), world.vessels[vid].sonar_depth_m,
+                 np.broadcast_to(b.ravel(), (n, b.size)), np.full((n, b.size), float(world.t_physical)), d.ravel())
+    return float(np.quantile(se, quantile))
 
 
 def bound_t90(world, width_m: float, vessels: int | None = None) -> dict:

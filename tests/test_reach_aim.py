@@ -1,0 +1,166 @@
+"""Instinct 4's aim, ``sir_reach`` (docs/notes-search.md section 37): for a vessel
+searching alone, the SE the favourable share of geometries keeps at T_physical, floored at
+0 dB; 0 dB in a fleet. Worked out by hand on SE tables built for the purpose: SE falls
+5 dB per km and differs by bearing (and, in one, by target depth)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from org_agent.factory import make_org, org_from_state, sir_reach_for
+from org_agent.properties import PropertySpace, P
+from org_agent.rules import INSTINCTS, parse_rule
+from schemas.scenario import OrgSpec, Scenario
+from world.sonar import SETable
+from world.sweep import se_at_reach
+from world.world import World
+
+#: the SE at range 0 on the table's four azimuths (N, W, S, E)
+OFFSETS = np.array([20.0, 24.0, 28.0, 32.0])
+
+
+def _table(offsets=OFFSETS, size=16000.0, depth_offsets=None) -> SETable:
+    """SE = offset(azimuth) - 5 dB/km x range (+ depth_offsets by target depth), the same
+    at every platform position and sonar depth; ranges 250, 750, ... m, so 3000 m falls
+    between two."""
+    ranges = 500.0 * (np.arange(30) + 0.5)
+    depths = 15.0 * (np.arange(13) + 1.0)
+    px = py = np.array([size / 4, 3 * size / 4])
+    sd = np.array([10.0, 50.0])
+    az = np.array([0.0, 90.0, 180.0, 270.0])
+    se = np.asarray(offsets, dtype=float)[None, None, None, :, None, None] - 5e-3 * ranges[None, None, None, None, :,
+                                                                                         None]
+    se = np.broadcast_to(se, (2, 2, 2, 4, 30, 13)).copy()
+    if depth_offsets is not None:
+        se += np.asarray(depth_offsets, dtype=float)
+    return SETable(px, py, sd, az, ranges, depths, se, source="test")
+
+
+def _scenario(t_phys=3000.0, quantile=None, fleet=1):
+    org = {}
+    if quantile is not None:
+        org["sir_reach_quantile"] = quantile
+    return Scenario.model_validate({
+        "sensing": {"t_physical_m": t_phys, "t_virtual_m": 16000.0}, "org": org,
+        "speculation": {"enabled": False},
+        "vessels": [{"id": f"v{i}", "start_m": [8000.0 + 2000.0 * i, 8000.0, 0.0], "heading_deg": 90.0}
+                    for i in range(fleet)]})
+
+
+def test_the_se_at_the_reach_by_hand():
+    """At 3 km the four bearings give 20 - 15 = 5, 9, 13 and 17 dB, each on a quarter of
+    the (position, bearing, target depth) samples. The 0.9 quantile lies in the top
+    quarter: 17 dB; the median halfway between the second and third: 11 dB; the 0.25
+    quantile at N/4 - 3/4 of N = 208 samples (numpy's linear rule): 5 + 0.25 x 4 = 6 dB."""
+    w = World(_scenario(), table=_table())
+    assert se_at_reach(w, quantile=0.9) == pytest.approx(17.0, abs=1e-9)
+    assert se_at_reach(w, quantile=0.5) == pytest.approx(11.0, abs=1e-9)
+    n = 2 * 2 * 4 * 13  # positions x bearings x target depths
+    pos = 0.25 * (n - 1)  # 51.75: between the last 5 dB sample (51) and the first 9 dB one (52)
+    assert se_at_reach(w, quantile=0.25) == pytest.approx(5.0 + (pos - 51) * 4.0, abs=1e-9)
+    # at 5 km every bearing is 5 dB lower still: 17 - 10 = 7 at 0.9
+    assert se_at_reach(World(_scenario(5000.0), table=_table()), quantile=0.9) == pytest.approx(7.0, abs=1e-9)
+    with pytest.raises(ValueError, match="quantile"):
+        se_at_reach(w, quantile=1.5)
+    # every target depth counts: the deepest of 13 levels 40 dB up holds 1/13 = 7.7 % of
+    # the samples, so the 0.95 quantile is there: 15 - 15 + 40 dB; the 0.9 one is 0 dB
+    deep = np.zeros(13)
+    deep[-1] = 40.0
+    wd = World(_scenario(), table=_table(np.full(4, 15.0), depth_offsets=deep))
+    assert se_at_reach(wd, quantile=0.95) == pytest.approx(40.0, abs=1e-9)
+    assert se_at_reach(wd, quantile=0.9) == pytest.approx(0.0, abs=1e-9)
+
+
+def test_sir_reach_is_floored_at_the_steepest_pd():
+    """A sonar whose SE is below 0 at its reach on every bearing keeps instinct 4's 0 dB."""
+    sc = _scenario(6000.0)  # 20..32 - 30 = -10..2 dB: the 0.9 quantile is 2 dB
+    w = World(sc, table=_table())
+    assert sir_reach_for(sc, w, "v0") == pytest.approx(2.0, abs=1e-9)
+    w_low = World(sc, table=_table(OFFSETS - 10.0))  # -20, -16, -12, -8 dB: all below 0
+    assert se_at_reach(w_low, quantile=0.9) == pytest.approx(-8.0, abs=1e-9)
+    assert sir_reach_for(sc, w_low, "v0") == 0.0
+    assert OrgSpec().sir_reach_quantile == 0.95
+    # the quantile is the scenario's: at 0.5, (5 + 9)/2 ... at 6 km -10, -6, -2, 2: -4 -> 0
+    assert sir_reach_for(_scenario(6000.0, 0.5), w, "v0") == 0.0
+
+
+def test_instinct4_aims_at_sir_reach():
+    """The instinct's SIR condition is the ORG's sir_reach: 17 dB on the 3 km table,
+    0 dB where the floor holds; its text names the symbol."""
+    assert "sir IS sir_reach" in INSTINCTS["instinct4"]
+    for t_phys, expect in ((3000.0, 17.0), (6000.0, 2.0)):
+        sc = _scenario(t_phys)
+        w = World(sc, table=_table())
+        org = make_org(sc, w, "v0")
+        assert org.space.sir_reach == pytest.approx(expect, abs=1e-9)
+        mo = parse_rule("instinct4", org.space, origin="instinct")
+        assert mo.condition.get(P.SIR) == pytest.approx(expect, abs=1e-9)
+    sc = _scenario(6000.0)
+    org = make_org(sc, World(sc, table=_table(OFFSETS - 10.0)), "v0")
+    assert parse_rule("instinct4", org.space, origin="instinct").condition.get(P.SIR) == 0.0
+
+
+def test_the_org_attends_to_the_cells_at_the_aim():
+    """On a uniform prior the winners are the cells whose SIR (SE + the array's gain) is
+    nearest the aim, by Eq. 2's membership exp(-20 ((se - aim) / r)^2),
+    r = max(hi - aim, aim - lo): with the aim at 17 dB they are not the cells nearest 0 dB."""
+    sc = Scenario.model_validate({**_scenario().model_dump(mode="json"),
+                                  "org": {"instincts": ["instinct4"], "longterm_rules": [],
+                                          "dynamic_lt_goals": False, "relative_prob": False}})
+    w = World(sc, table=_table())
+    org = make_org(sc, w, "v0")
+    aim = org.space.sir_reach
+    assert aim == pytest.approx(17.0)
+    stim = w.sense("v0")
+    d = org.decide(stim)
+    c = PropertySpace.cols(P.SIR)
+    lo, hi = float(org.space.lo[c][0]), float(org.space.hi[c][0])
+    r = max(abs(hi - aim), abs(lo - aim))
+    m = np.exp(-5.0 * (stim.prob - 1.0) ** 2) * np.exp(-20.0 * ((stim.se - aim) / r) ** 2)
+    n = sc.org.num_objects
+    kth = np.sort(m)[-n]
+    won = np.isin(stim.idx, d.winners)
+    assert d.winners.size == n and np.all(m[won] >= kth - 1e-12)
+    assert np.median(np.abs(stim.se[won] - aim)) < np.median(np.abs(stim.se[won]))
+
+
+def test_the_aim_travels_with_the_state_and_a_bad_one_is_refused():
+    sc = _scenario()
+    w = World(sc, table=_table())
+    org = make_org(sc, w, "v0")
+    state = org.to_state()
+    assert state["sir_reach_db"] == pytest.approx(17.0)
+    back = org_from_state(sc, w, {**state, "sir_reach_db": 4.5})  # the state's, not the table's
+    assert back.space.sir_reach == 4.5
+    for bad in (math.nan, -1.0, "6", True):
+        with pytest.raises(ValueError, match="sir_reach_db"):
+            org_from_state(sc, w, {**state, "sir_reach_db": bad})
+
+
+def _instinct_labels(org) -> list[str]:
+    return [r["label"] for r in org.rule_base() if r["origin"] == "instinct" and not r["label"].startswith("vessel")]
+
+
+def test_the_edge_instinct_is_left_out_where_instinct4_aims_at_the_reach():
+    """Aimed at the reach, instinct 4 sweeps the edge strip itself: the ORG learns no edge
+    instinct beside it. Aimed at 0 dB it does (a fleet's vessels always), and so does an
+    ORG without instinct 4."""
+    near = _scenario(3000.0)
+    org = make_org(near, World(near, table=_table()), "v0")
+    assert org.space.sir_reach > 0 and _instinct_labels(org) == ["instinct4"]
+    far = _scenario(6000.0)
+    org = make_org(far, World(far, table=_table(OFFSETS - 10.0)), "v0")
+    assert org.space.sir_reach == 0.0 and _instinct_labels(org) == ["instinct4", "edge"]
+    # a fleet's vessels keep 0 dB and the edge instinct, whatever their sonar
+    fleet = _scenario(3000.0, fleet=2)
+    w = World(fleet, table=_table())
+    for vid in ("v0", "v1"):
+        assert se_at_reach(w, vid) == pytest.approx(17.0) and sir_reach_for(fleet, w, vid) == 0.0
+        org = make_org(fleet, w, vid)
+        assert org.space.sir_reach == 0.0 and _instinct_labels(org) == ["instinct4", "edge"]
+        assert parse_rule("instinct4", org.space, origin="instinct").condition.get(P.SIR) == 0.0
+    seed = Scenario.model_validate({**near.model_dump(mode="json"),
+                                    "org": {"instincts": ["instinct3", "edge"]}})
+    org = make_org(seed, World(seed, table=_table()), "v0")
+    assert _instinct_labels(org) == ["instinct3", "edge"]
