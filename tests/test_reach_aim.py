@@ -10,7 +10,7 @@ import pytest
 
 from org_agent.factory import make_org, org_from_state, sir_reach_for
 from org_agent.properties import PropertySpace, P
-from org_agent.rules import INSTINCTS, parse_rule
+from org_agent.rules import INSTINCTS, instincts_for, parse_rule
 from schemas.scenario import OrgSpec, Scenario
 from world.sonar import SETable
 from world.sweep import se_at_reach
@@ -20,7 +20,7 @@ from world.world import World
 OFFSETS = np.array([20.0, 24.0, 28.0, 32.0])
 
 
-def _table(offsets=OFFSETS, size=16000.0, depth_offsets=None) -> SETable:
+def _table(offsets=OFFSETS, size=16000.0, depth_offsets=None, platform_offsets=None, sonar_offsets=None) -> SETable:
     """SE = offset(azimuth) - 5 dB/km x range (+ depth_offsets by target depth), the same
     at every platform position and sonar depth; ranges 250, 750, ... m, so 3000 m falls
     between two."""
@@ -34,6 +34,10 @@ def _table(offsets=OFFSETS, size=16000.0, depth_offsets=None) -> SETable:
     se = np.broadcast_to(se, (2, 2, 2, 4, 30, 13)).copy()
     if depth_offsets is not None:
         se += np.asarray(depth_offsets, dtype=float)
+    if platform_offsets is not None:  # (2, 2): by platform x and y
+        se += np.asarray(platform_offsets, dtype=float)[:, :, None, None, None, None]
+    if sonar_offsets is not None:  # (2,): by sonar depth, 10 and 50 m
+        se += np.asarray(sonar_offsets, dtype=float)[None, None, :, None, None, None]
     return SETable(px, py, sd, az, ranges, depths, se, source="test")
 
 
@@ -70,6 +74,28 @@ def test_the_se_at_the_reach_by_hand():
     wd = World(_scenario(), table=_table(np.full(4, 15.0), depth_offsets=deep))
     assert se_at_reach(wd, quantile=0.95) == pytest.approx(40.0, abs=1e-9)
     assert se_at_reach(wd, quantile=0.9) == pytest.approx(0.0, abs=1e-9)
+
+
+def test_every_platform_position_and_the_vessels_own_sonar_depth_count():
+    """One of the four platform positions 40 dB up: its four bearings give 45, 49, 53 and
+    57 dB, each on 13 of the 208 samples, the other positions' 5, 9, 13 and 17 dB on 39
+    each. The 0.9 quantile, at sample 0.9 x 207 = 186.3 (sorted), falls among the 53 dB
+    ones (samples 182-194); the median, at 103.5, among the 13 dB ones (78-116); the
+    quantile's ends are the smallest and largest SE. A vessel whose sonar is at 50 m
+    reads the 50 m rows (30 dB down)."""
+    up = np.zeros((2, 2))
+    up[1, 0] = 40.0
+    w = World(_scenario(), table=_table(platform_offsets=up))
+    assert se_at_reach(w, quantile=0.9) == pytest.approx(53.0, abs=1e-9)
+    assert se_at_reach(w, quantile=0.5) == pytest.approx(13.0, abs=1e-9)
+    assert se_at_reach(w, quantile=0.0) == pytest.approx(5.0, abs=1e-9)
+    assert se_at_reach(w, quantile=1.0) == pytest.approx(57.0, abs=1e-9)
+    sc = Scenario.model_validate({**_scenario(fleet=2).model_dump(mode="json"), "vessels": [
+        {"id": "v0", "start_m": [8000.0, 8000.0, 0.0], "heading_deg": 90.0, "sonar_depth_m": 10.0},
+        {"id": "v1", "start_m": [10000.0, 8000.0, 0.0], "heading_deg": 90.0, "sonar_depth_m": 50.0}]})
+    w = World(sc, table=_table(sonar_offsets=[0.0, -30.0]))
+    assert se_at_reach(w, "v0", 0.9) == pytest.approx(17.0, abs=1e-9)
+    assert se_at_reach(w, "v1", 0.9) == pytest.approx(-13.0, abs=1e-9)
 
 
 def test_sir_reach_is_floored_at_the_steepest_pd():
@@ -136,6 +162,15 @@ def test_the_aim_travels_with_the_state_and_a_bad_one_is_refused():
     for bad in (math.nan, -1.0, "6", True):
         with pytest.raises(ValueError, match="sir_reach_db"):
             org_from_state(sc, w, {**state, "sir_reach_db": bad})
+    # 0 dB (a fleet's, or a sonar below 0 at its reach) and a fraction of a dB are aims too
+    assert org_from_state(sc, w, {**state, "sir_reach_db": 0.0}).space.sir_reach == 0.0
+    assert org_from_state(sc, w, {**state, "sir_reach_db": 0.5}).space.sir_reach == 0.5
+    # the sweep width and the seed come from the state as well, and a bad width is refused
+    back = org_from_state(sc, w, {**state, "sweep_width_m": 4321.0, "seed": 77})
+    assert (back.space.sweep_width, back.seed) == (4321.0, 77)
+    for bad in (math.inf, -5.0, "wide"):
+        with pytest.raises(ValueError, match="sweep_width_m"):
+            org_from_state(sc, w, {**state, "sweep_width_m": bad})
 
 
 def _instinct_labels(org) -> list[str]:
@@ -160,6 +195,12 @@ def test_the_edge_instinct_is_left_out_where_instinct4_aims_at_the_reach():
         org = make_org(fleet, w, vid)
         assert org.space.sir_reach == 0.0 and _instinct_labels(org) == ["instinct4", "edge"]
         assert parse_rule("instinct4", org.space, origin="instinct").condition.get(P.SIR) == 0.0
+    # a fraction of a dB above 0 is an aim at the reach too
+    space = make_org(near, World(near, table=_table()), "v0").space
+    space.sir_reach = 0.5
+    assert instincts_for(["instinct4", "edge"], space) == ["instinct4"]
+    space.sir_reach = 0.0
+    assert instincts_for(["instinct4", "edge"], space) == ["instinct4", "edge"]
     seed = Scenario.model_validate({**near.model_dump(mode="json"),
                                     "org": {"instincts": ["instinct3", "edge"]}})
     org = make_org(seed, World(seed, table=_table()), "v0")
