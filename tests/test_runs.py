@@ -151,7 +151,8 @@ def test_r3_learning_gives_a_shorter_path_to_the_same_reduction(tmp_path):
 
 def test_r3_learning_pays_with_the_shipped_rules(tmp_path):
     """The seed's whole R3 claim on Fig. 13/14's world with the ORG's shipped rules (instinct 4,
-    the edge instinct and the designer's long-term rule): learning from constraints reaches t90 no later, on a
+    here aimed at the reach, +6.3 dB, with no edge instinct beside it: a lone vessel with a 3 km
+    sonar; and the designer's long-term rule): learning from constraints reaches t90 no later, on a
     shorter path, turning less. Without it the vessel aims at the fringe cells around it and
     turns back and forth between them (mean turn about 20 deg per iteration); the learned
     constraints keep its requests within what the filter allows."""
