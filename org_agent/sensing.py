@@ -122,6 +122,9 @@ def _active_set(rxss: bool, edge: bool) -> np.ndarray:
     return a
 
 
+_PROB_COL = int(PropertySpace.start[P.PROB])
+
+
 class SensedBatch:
     """The batch :func:`stimulus_batch` gives, without building its (S, C) values and
     (S, P) active matrices: the fuzzy core takes only the columns its rules use
@@ -250,9 +253,8 @@ class SensedBatch:
         return np.asarray(stim.pos[i], dtype=float), self._prob_at(i), float(stim.dist[i])
 
     def _prob_at(self, i: int) -> float:
-        """PROB of stimulus ``i`` (the value of :func:`_prob` at ``i``)."""
-        p = np.minimum(self._stim.prob[i] * self._scale, 1.0)
-        return float(p if self._w is None else p * self._w[i])
+        """PROB of stimulus ``i``: the PROB column's source (:func:`_prob`, computed once)."""
+        return float(self.source(_PROB_COL)[i])
 
     def row(self, i: int) -> PropertyObject:
         """Stimulus ``i`` as stimulus_batch(...).row(i) gives it (element by element, the
