@@ -18,15 +18,15 @@ import math
 from world.scenarios import load_scenario
 
 
-def _run(tmp_path, sharing: str, blind: bool = True, iterations: int = 150):
+def _run(tmp_path, sharing: str, predicted_pings: bool = True, iterations: int = 150):
     from services.runs.local import run_local
 
     sc = load_scenario("harbour-x3")
     sc.speculation.enabled = False  # the rules alone: speculation is measured in the bench
-    if blind:
-        sc.org.separation = False
-        sc.org.claim_nearer = 1.0
-    out = tmp_path / f"{sharing}-{'blind' if blind else 'seeing'}"
+    sc.org.separation = False
+    sc.org.claim_nearer = 1.0
+    sc.sensing.claims = predicted_pings
+    out = tmp_path / f"{sharing}-{'claims' if predicted_pings else 'map-only'}"
     summary = run_local(sc, out, iterations=iterations, sharing=sharing, plots=False)
     rows = [json.loads(x) for x in (out / "trajectory.jsonl").read_text().splitlines()]
     return summary, rows
@@ -50,5 +50,9 @@ def test_sharing_the_map_pays_where_the_vessels_cannot_see_each_other(tmp_path):
     t_phys = load_scenario("harbour-x3").sensing.t_physical_m
     assert alone["t90"] is not None and shared["t90"] is not None
     assert shared["t90"] <= 0.8 * alone["t90"], (shared["t90"], alone["t90"])
+    # the shared map alone, without the others' predicted next pings, holds it too: a
+    # vessel that sensed its own pings' map under `map` would sail as under `none`
+    map_only, _ = _run(tmp_path, "map", predicted_pings=False)
+    assert map_only["t90"] is not None and map_only["t90"] <= 0.8 * alone["t90"], (map_only["t90"], alone["t90"])
     assert _mean_pair_at(rows_alone, 30) < 0.5 * t_phys
     assert _mean_pair_at(rows_shared, 30) > t_phys
