@@ -224,6 +224,10 @@ class SensingSpec(_Model):
     claims: bool = True
     #: the claims hold each other vessel's next ``claims_steps`` pings (keeping its course)
     claims_steps: int = Field(1, ge=1, le=50)
+    #: sharing none: a vessel's own sensors detect the other vessels within T_physical
+    #: (false: vessels that cannot see each other, which know nothing of the others). With
+    #: a shared map the fleet's positions come over the link, whatever this says
+    sense_other_vessels: bool = True
 
     @model_validator(mode="after")
     def _order(self):

@@ -1,34 +1,36 @@
-"""What sharing the map buys a fleet whose vessels cannot see each other (issue 9's
-harbour target, docs/notes-search.md section 38).
+"""What sharing buys a fleet whose vessels cannot see each other (issue 9's harbour
+target, docs/notes-search.md section 38).
 
-The harbour fleet (harbour-x3: three vessels leaving within 600 m of each other, T_physical
-6 km) with the separation instincts off and no claims by nearness (`org.claim_nearer` 1):
-- under `none` each ORG senses only the map its own pings left, and nothing tells it
-  where the others are (`Stimuli.others` feeds only those two mechanisms). Three ORGs on
-  the same rules from nearly the same start then make nearly the same decisions, and
-  their swaths overlap;
-- under `map` each senses the fleet's map: water another vessel has cleared ranks low, and
-  so does water its next ping will clear (`sensing.claims`), and the three turn apart.
+The harbour fleet (harbour-x3: three vessels leaving within 600 m of each other,
+T_physical 6 km). Under sharing `none` the shipped ORG senses the other vessels within
+T_physical, so its separation instincts and claims by nearness spread the fleet without a
+link. With `sensing.sense_other_vessels` off a vessel's sensors detect no other vessel:
+under `none` each ORG then knows only the map its own pings left. With a shared map the
+fleet's positions come over the link whatever the option says.
 """
 
 import itertools
 import json
 import math
 
+import numpy as np
+
 from world.scenarios import load_scenario
 
 
-def _run(tmp_path, sharing: str, predicted_pings: bool = True, iterations: int = 150):
+def _run(tmp_path, tag: str, sharing: str, see: bool = True, rules: bool = True, predicted_pings: bool = True,
+         iterations: int = 150):
     from services.runs.local import run_local
 
     sc = load_scenario("harbour-x3")
     sc.speculation.enabled = False  # the rules alone: speculation is measured in the bench
-    sc.org.separation = False
-    sc.org.claim_nearer = 1.0
+    sc.sensing.sense_other_vessels = see
+    if not rules:  # nothing of the others reaches the rules: no separation, no claims
+        sc.org.separation = False
+        sc.org.claim_nearer = 1.0
     sc.sensing.claims = predicted_pings
-    out = tmp_path / f"{sharing}-{'claims' if predicted_pings else 'map-only'}"
-    summary = run_local(sc, out, iterations=iterations, sharing=sharing, plots=False)
-    rows = [json.loads(x) for x in (out / "trajectory.jsonl").read_text().splitlines()]
+    summary = run_local(sc, tmp_path / tag, iterations=iterations, sharing=sharing, plots=False)
+    rows = [json.loads(x) for x in (tmp_path / tag / "trajectory.jsonl").read_text().splitlines()]
     return summary, rows
 
 
@@ -38,21 +40,52 @@ def _mean_pair_at(rows, iteration: int) -> float:
     return sum(pairs) / len(pairs)
 
 
+def test_a_vessel_that_cannot_see_the_others_senses_none_of_them_without_a_link():
+    """Positions by hand: v1 2 km east of v0 (inside T_physical, 6 km), v2 10 km north
+    (beyond it, inside T_virtual, 16 km)."""
+    from world.world import World
+
+    sc = load_scenario("harbour-x3")
+    sensed = {}
+    for sharing in ("none", "map"):
+        for see in (True, False):
+            sc.sensing.sense_other_vessels = see
+            w = World(sc, sharing=sharing)
+            v0 = w.vessels["v0"]
+            x, y = v0.position[0], v0.position[1]
+            w.vessels["v1"] = v0.__class__((x + 2000.0, y, 0.0), v0.velocity, v0.heading_deg, v0.sonar_depth_m, 0)
+            w.vessels["v2"] = v0.__class__((x, y + 10000.0, 0.0), v0.velocity, v0.heading_deg, v0.sonar_depth_m, 0)
+            st = w.sense("v0")
+            sensed[sharing, see] = list(st.other_ids)
+            assert st.others.shape == (len(st.other_ids), 3) and st.others_vel.shape == st.others.shape
+            if st.other_ids:
+                assert np.allclose(st.others[0][:2], (x + 2000.0, y))
+    assert sensed["none", True] == ["v1"]  # its own sensors: within T_physical
+    assert sensed["none", False] == []  # no link, no sensor: nothing
+    assert sensed["map", True] == sensed["map", False] == ["v1", "v2"]  # over the link, within T_virtual
+
+
 def test_sharing_the_map_pays_where_the_vessels_cannot_see_each_other(tmp_path):
     """Issue 9's ratio, t90 with `map` at most 0.8 of t90 with `none`, holds for vessels
-    that neither sense nor claim each other. The mechanism shows after 30 iterations
-    (12 km sailed each): the vessels that share are farther apart than the sonar's reach
-    T_physical on average, and those that do not stay within half of it (they left within
-    600 m of each other, and the same rules on nearly the same map give nearly the same
-    moves)."""
-    alone, rows_alone = _run(tmp_path, "none")
-    shared, rows_shared = _run(tmp_path, "map")
+    that cannot see each other. The mechanism shows after 30 iterations (12 km sailed
+    each): the vessels that share are farther apart than the sonar's reach T_physical on
+    average, and those that do not stay within half of it (they left within 600 m of each
+    other, and the same rules on nearly the same map give nearly the same moves)."""
+    alone, rows_alone = _run(tmp_path, "none-blind", "none", see=False)
+    shared, rows_shared = _run(tmp_path, "map", "map", see=False)
     t_phys = load_scenario("harbour-x3").sensing.t_physical_m
     assert alone["t90"] is not None and shared["t90"] is not None
     assert shared["t90"] <= 0.8 * alone["t90"], (shared["t90"], alone["t90"])
-    # the shared map alone, without the others' predicted next pings, holds it too: a
-    # vessel that sensed its own pings' map under `map` would sail as under `none`
-    map_only, _ = _run(tmp_path, "map", predicted_pings=False)
-    assert map_only["t90"] is not None and map_only["t90"] <= 0.8 * alone["t90"], (map_only["t90"], alone["t90"])
     assert _mean_pair_at(rows_alone, 30) < 0.5 * t_phys
     assert _mean_pair_at(rows_shared, 30) > t_phys
+
+
+def test_the_shared_map_alone_spreads_the_fleet(tmp_path):
+    """The same ratio with nothing of the other vessels in the rules (no separation
+    instincts, no claims by nearness, no predicted pings): what is left under `map` is the
+    shared map itself, in which water another vessel cleared ranks low. A vessel that
+    sensed its own pings' map under `map` would sail as under `none`."""
+    alone, _ = _run(tmp_path, "none-norules", "none", see=False, rules=False, predicted_pings=False)
+    shared, _ = _run(tmp_path, "map-norules", "map", see=False, rules=False, predicted_pings=False)
+    assert alone["t90"] is not None and shared["t90"] is not None
+    assert shared["t90"] <= 0.8 * alone["t90"], (shared["t90"], alone["t90"])

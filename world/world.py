@@ -305,11 +305,14 @@ class World:
         (dist, bearing, dtheta), idx, se = near.cells(), near.idx, self._near_se(near)
         # other vessels: with a shared map the fleet's positions are shared too and sensed
         # like any internal representation, within T_virtual; with sharing none a vessel
-        # knows only what its own sensor reaches, those within T_physical (Table 3)
+        # knows only what its own sensor reaches, those within T_physical (Table 3), and
+        # nothing of them if its sensors cannot detect a vessel (sense_other_vessels)
         reach = self.t_physical if self.sharing == "none" else self.t_virtual
         others, other_ids, others_vel = [], [], []
         # in vessel-id order; a speculation alternate's world holds its own vessel alone
         other_active = set(self.active) - {vid}
+        if self.sharing == "none" and not self.scenario.sensing.sense_other_vessels:
+            other_active = set()
         for oid in (self.vessel_ids if other_active else ()):
             if oid in other_active:
                 op = self.vessels[oid].position
