@@ -40,21 +40,26 @@ def _mean_pair_at(rows, iteration: int) -> float:
     return sum(pairs) / len(pairs)
 
 
+def _place(w, xy: dict) -> None:
+    """Put the world's vessels at these (x, y), each keeping its velocity and depth."""
+    for vid, (x, y) in xy.items():
+        v = w.vessels[vid]
+        w.vessels[vid] = v.__class__((x, y, 0.0), v.velocity, v.heading_deg, v.sonar_depth_m, w.iteration)
+
+
 def test_a_vessel_that_cannot_see_the_others_senses_none_of_them_without_a_link():
-    """Positions by hand: v1 2 km east of v0 (inside T_physical, 6 km), v2 10 km north
-    (beyond it, inside T_virtual, 16 km)."""
+    """Positions by hand: v0 at (9, 3) km, v1 2 km east of it (inside T_physical, 6 km),
+    v2 10 km north (beyond it, inside T_virtual, 16 km)."""
     from world.world import World
 
     sc = load_scenario("harbour-x3")
     sensed = {}
+    x, y = 9000.0, 3000.0
     for sharing in ("none", "map"):
         for see in (True, False):
             sc.sensing.sense_other_vessels = see
             w = World(sc, sharing=sharing)
-            v0 = w.vessels["v0"]
-            x, y = v0.position[0], v0.position[1]
-            w.vessels["v1"] = v0.__class__((x + 2000.0, y, 0.0), v0.velocity, v0.heading_deg, v0.sonar_depth_m, 0)
-            w.vessels["v2"] = v0.__class__((x, y + 10000.0, 0.0), v0.velocity, v0.heading_deg, v0.sonar_depth_m, 0)
+            _place(w, {"v0": (x, y), "v1": (x + 2000.0, y), "v2": (x, y + 10000.0)})
             st = w.sense("v0")
             sensed[sharing, see] = list(st.other_ids)
             assert st.others.shape == (len(st.other_ids), 3) and st.others_vel.shape == st.others.shape
@@ -63,6 +68,32 @@ def test_a_vessel_that_cannot_see_the_others_senses_none_of_them_without_a_link(
     assert sensed["none", True] == ["v1"]  # its own sensors: within T_physical
     assert sensed["none", False] == []  # no link, no sensor: nothing
     assert sensed["map", True] == sensed["map", False] == ["v1", "v2"]  # over the link, within T_virtual
+
+
+def test_without_a_link_a_vessel_senses_its_own_last_pings_only():
+    """v0 at (3, 9) km and v1 10 km east of it; after one step (at most 400 m each) each
+    has pinged the cells within T_physical (6 km) of it. The cells within 3 km of v1 then
+    lie at least 10 - 0.8 - 3 = 6.2 km from v0: beyond its reach, inside its T_virtual
+    (16 km). Under `none` v0 senses them as never pinged, at the prior (its own map and
+    last pings); with a shared map as pinged at iteration 1, below the prior."""
+    from world.physics import coast
+    from world.world import World
+
+    sc = load_scenario("harbour-x3")
+    seen = {}
+    for sharing in ("none", "map"):
+        w = World(sc, sharing=sharing)
+        _place(w, {"v0": (3000.0, 9000.0), "v1": (13000.0, 9000.0), "v2": (3000.0, 1000.0)})
+        w.step({vid: coast(w.vessels[vid]) for vid in w.vessel_ids})
+        st = w.sense("v0")
+        v1 = w.vessels["v1"].position
+        near_v1 = np.hypot(st.pos[:, 0] - v1[0], st.pos[:, 1] - v1[1]) < 3000.0
+        assert np.count_nonzero(near_v1) > 0 and np.all(st.dist[near_v1] > 6000.0)
+        seen[sharing] = (st.last_iter[near_v1], st.prob[near_v1], w.prior.take(st.idx[near_v1]))
+    last, prob, prior = seen["none"]
+    assert np.all(last == 0) and np.allclose(prob, prior)  # v1's pings are not v0's
+    last, prob, prior = seen["map"]
+    assert np.all(last == 1) and np.all(prob < prior)
 
 
 def test_sharing_the_map_pays_where_the_vessels_cannot_see_each_other(tmp_path):
