@@ -9,6 +9,7 @@ under `none` each ORG then knows only the map its own pings left. With a shared 
 fleet's positions come over the link whatever the option says.
 """
 
+import dataclasses
 import itertools
 import json
 import math
@@ -43,8 +44,7 @@ def _mean_pair_at(rows, iteration: int) -> float:
 def _place(w, xy: dict) -> None:
     """Put the world's vessels at these (x, y), each keeping its velocity and depth."""
     for vid, (x, y) in xy.items():
-        v = w.vessels[vid]
-        w.vessels[vid] = v.__class__((x, y, 0.0), v.velocity, v.heading_deg, v.sonar_depth_m, w.iteration)
+        w.vessels[vid] = dataclasses.replace(w.vessels[vid], position=(x, y, 0.0), iteration=w.iteration)
 
 
 def test_a_vessel_that_cannot_see_the_others_senses_none_of_them_without_a_link():

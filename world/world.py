@@ -310,9 +310,8 @@ class World:
         reach = self.t_physical if self.sharing == "none" else self.t_virtual
         others, other_ids, others_vel = [], [], []
         # in vessel-id order; a speculation alternate's world holds its own vessel alone
-        other_active = set(self.active) - {vid}
-        if self.sharing == "none" and not self.scenario.sensing.sense_other_vessels:
-            other_active = set()
+        blind = self.sharing == "none" and not self.scenario.sensing.sense_other_vessels
+        other_active = set() if blind else set(self.active) - {vid}
         for oid in (self.vessel_ids if other_active else ()):
             if oid in other_active:
                 op = self.vessels[oid].position
