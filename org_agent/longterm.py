@@ -55,9 +55,12 @@ def recall_goal(internal_map: np.ndarray, shape, cell_pos: np.ndarray, org_xy, t
     in x, y, depth order) beyond ``t_virtual`` of ``org_xy`` and with no registered
     return seen (``returns_seen``), take the column whose (2 reach + 1)^2 columns around
     it hold the most remembered P_ND (the mass a pass there could reduce; ``reach`` is
-    T_physical in columns), the nearest such column among equals (then the lowest index),
-    and in it the most probable cell. Its PROB is its P_ND times ``scale``; a goal no
-    richer than ``best_sensed`` (the best PROB sensed beyond T_physical) is not recalled.
+    T_physical in columns; a box with no such cell is passed over), the nearest such column
+    among equals (then the lowest index), and in its box the most probable of those cells
+    (the nearest among equals, then the lowest index): the centre column's own water may be
+    cleared while the columns around it hold the mass. Its PROB is its P_ND times
+    ``scale``; a goal no richer than ``best_sensed`` (the best PROB sensed beyond
+    T_physical) is not recalled.
     The goal holds POS, PROB and DIST (capped at ``t_virtual``, the top of DIST's range)."""
     nx, ny, nz = (int(v) for v in shape)
     m = np.asarray(internal_map, dtype=float)
@@ -66,21 +69,32 @@ def recall_goal(internal_map: np.ndarray, shape, cell_pos: np.ndarray, org_xy, t
     if returns_seen is not None:
         known &= ~np.asarray(returns_seen, dtype=bool)
     cand = np.where(known & (d > t_virtual), m, 0.0)  # NaN-free
-    col_best = cand.reshape(nx * ny, nz).max(axis=1)
+    col_best = cand.reshape(nx, ny, nz).max(axis=2)
     if not np.count_nonzero(col_best > 0):
         return None
-    held = np.where(known, m, 0.0).reshape(nx, ny, nz).sum(axis=2)
-    c = np.zeros((nx + 1, ny + 1))
-    c[1:, 1:] = held.cumsum(0).cumsum(1)
     r = max(0, int(reach))
     x0, x1 = np.clip(np.arange(nx) - r, 0, nx), np.clip(np.arange(nx) + r + 1, 0, nx)
     y0, y1 = np.clip(np.arange(ny) - r, 0, ny), np.clip(np.arange(ny) + r + 1, 0, ny)
-    mass = (c[x1][:, y1] - c[x0][:, y1] - c[x1][:, y0] + c[x0][:, y0]).ravel()
-    mass = np.where(col_best > 0, mass, -1.0)
+
+    def box_sums(a):  # each column's (2 reach + 1)^2 box, clipped at the area's edge
+        c = np.zeros((nx + 1, ny + 1))
+        c[1:, 1:] = a.cumsum(0).cumsum(1)
+        return (c[x1][:, y1] - c[x0][:, y1] - c[x1][:, y0] + c[x0][:, y0]).ravel()
+
+    mass = box_sums(np.where(known, m, 0.0).reshape(nx, ny, nz).sum(axis=2))
+    mass = np.where(box_sums((col_best > 0).astype(float)) > 0.5, mass, -1.0)  # a box with a candidate
     top = np.flatnonzero(mass >= mass.max() * (1.0 - 1e-9))  # equal masses, whatever the box sums' rounding
     col_d = d.reshape(nx * ny, nz)[top, 0]
     k = int(top[np.lexsort((top, col_d))[0]])
-    i = k * nz + int(cand[k * nz:(k + 1) * nz].argmax())
+    # the goal is the most probable candidate in that box, not in its centre column, whose
+    # own water may be cleared while the columns around it hold the mass (strips left on
+    # both sides of a pass); the nearest among equals, then the lowest index
+    kx, ky = divmod(k, ny)
+    in_box = np.zeros((nx, ny, nz), dtype=bool)
+    in_box[x0[kx]:x1[kx], y0[ky]:y1[ky], :] = True
+    cb = np.where(in_box.ravel(), cand, 0.0)
+    ties = np.flatnonzero(cb >= cb.max() * (1.0 - 1e-9))
+    i = int(ties[np.lexsort((ties, d[ties]))[0]])
     p = min(float(cand[i]) * float(scale), 1.0)
     if p <= best_sensed:
         return None

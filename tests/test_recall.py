@@ -200,3 +200,59 @@ def test_recall_goal_on_a_row_of_columns_worked_by_hand():
     # one depth level (a column is one cell): the row at depth 0 only, 0.3 / 0.5 / 0.3
     g2 = recall_goal(m[0::2], (8, 1, 1), _cells(8, 1, [30.0]), (4500.0, 500.0), 2500.0, 0, 1.0, 0.0)
     assert g2.cell == 1 and g2.condition.get(P.PROB) == pytest.approx(0.5)
+
+
+def test_recall_takes_the_richest_cell_of_the_box_when_its_centre_is_cleared():
+    """Strips left on both sides of a pass: a 10 x 10 km area, 2 depths, the vessel at
+    (0.5, 0.5) km, T_virtual 3 km, reach 1 column. P_ND 0.5 (both depths) in columns x = 6
+    and x = 8 for y = 5..9; column 7 between them at 1e-20 (what a pass's updates leave);
+    0 elsewhere. The boxes centred on (7, 6), (7, 7), (7, 8) hold both strips' three rows:
+    2 x 3 x 2 x 0.5 = 6.0; any other box at most 4.0 (two rows of both strips, or three of
+    one: 3.0). The nearest of the three is (7, 6), centre (7.5, 6.5) km, whose own water is
+    1e-20. In its box (x 6-8, y 5-7) the richest cells are the strips' 0.5; the nearest,
+    (6, 5) at 7.81 km against 9.43 for (8, 5), depth 0 first. PROB 0.5 x 1.5 = 0.75."""
+    pos = _cells(10, 10, [30.0, 70.0])
+    m = np.zeros(200)
+    for iy in range(5, 10):
+        for ix in (6, 8):
+            m[[_flat(ix, iy, 0), _flat(ix, iy, 1)]] = 0.5
+        m[[_flat(7, iy, 0), _flat(7, iy, 1)]] = 1e-20
+    g = recall_goal(m, (10, 10, 2), pos, (500.0, 500.0), 3000.0, 1, 1.5, 0.001)
+    assert g is not None and g.cell == _flat(6, 5, 0)
+    assert g.condition.get(P.POS) == pytest.approx([6500.0, 5500.0, -30.0])
+    assert g.condition.get(P.PROB) == pytest.approx(0.75)
+    # column 7 at exactly 0: its boxes still hold the most, and the goal is the same cell
+    m0 = np.where(m < 1e-10, 0.0, m)
+    assert recall_goal(m0, (10, 10, 2), pos, (500.0, 500.0), 3000.0, 1, 1.5, 0.001).cell == _flat(6, 5, 0)
+    # column 7 unknown (never sensed) and T_virtual 7 km: every strip cell is beyond it (the
+    # nearest, (6, 5), is 7.81 km off), so the boxes on column 7 still hold the most, 6.0
+    m1 = m0.copy()
+    m1[[_flat(7, iy, iz) for iy in range(10) for iz in (0, 1)]] = np.nan
+    g1 = recall_goal(m1, (10, 10, 2), pos, (500.0, 500.0), 7000.0, 1, 1.0, 0.001)
+    assert g1.cell == _flat(6, 5, 0)
+
+
+def test_an_idle_org_recalls_strips_either_side_of_a_cleared_column():
+    """The ORG of the tests above (at (8, 8.2) km, T_virtual 16 km, reach 3 columns)
+    remembers two strips of 0.4 (every depth) at x 30 and x 36 km, y 6-9 km, with column 33
+    between them cleared to 1e-20, and nothing else. Only boxes centred on x 33 (x 30-36)
+    hold both strips: 2 x 4 x 0.4 x 13 depths; of those the nearest is (33, 8). Its own
+    water is 1e-20, so the goal must come from its box: the nearest of the strips' cells,
+    (30, 8), centre (30.5, 8.5) km, PROB 0.4 / 0.4 = 1 (the top remembered). The ORG is idle
+    (the sensed 0.01, PROB 0.025, fires below 0.02) and heads for it alone, bearing
+    atan2(0.3, 22.5)."""
+    sc = _scenario()
+    w = World(sc)
+    org = make_org(sc, w, "v0")
+    g = w.grid
+    col = lambda ix, iy: [(ix * g.ny + iy) * g.nz + iz for iz in range(g.nz)]
+    for iy in range(6, 10):
+        org.internal_map[col(30, iy)] = org.internal_map[col(36, iy)] = 0.4
+        org.internal_map[col(33, iy)] = 1e-20
+    d = org.decide(w.sense("v0"))
+    assert d.prob_scale == pytest.approx(2.5) and d.winner_indicator[0] < 0.02
+    goals = [mo for mo in org.core.rows["lt"].items if mo.origin == "goal"]
+    assert len(goals) == 1 and goals[0].cell == (30 * g.ny + 8) * g.nz
+    assert goals[0].condition.get(P.PROB) == pytest.approx(1.0)
+    assert d.lt_goals == 1 and [m for _, m in d.lt_trace] == pytest.approx([1.0])
+    assert _bearing(d.intended) == pytest.approx(math.degrees(math.atan2(300.0, 22500.0)), abs=1e-6)
