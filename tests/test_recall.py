@@ -197,6 +197,12 @@ def test_recall_goal_on_a_row_of_columns_worked_by_hand():
     assert g.condition.get(P.DIST) == pytest.approx(2500.0)
     g1 = recall_goal(m, (8, 1, 2), pos, (4500.0, 500.0), 2500.0, 1, 1.0, 0.0)
     assert g1.cell == 2 and g1.condition.get(P.PROB) == pytest.approx(0.5)
+    # the same row run north (one column wide): the same cells, since a flat index is
+    # (ix ny + iy) nz + iz with ix = 0
+    pos_t = pos[:, [1, 0, 2]]
+    for reach, scale, cell in ((0, 4.0, 0), (1, 1.0, 2)):
+        gt = recall_goal(m, (1, 8, 2), pos_t, (500.0, 4500.0), 2500.0, reach, scale, 0.0)
+        assert gt is not None and gt.cell == cell
     # one depth level (a column is one cell): the row at depth 0 only, 0.3 / 0.5 / 0.3
     g2 = recall_goal(m[0::2], (8, 1, 1), _cells(8, 1, [30.0]), (4500.0, 500.0), 2500.0, 0, 1.0, 0.0)
     assert g2.cell == 1 and g2.condition.get(P.PROB) == pytest.approx(0.5)
@@ -230,6 +236,16 @@ def test_recall_takes_the_richest_cell_of_the_box_when_its_centre_is_cleared():
     m1[[_flat(7, iy, iz) for iy in range(10) for iz in (0, 1)]] = np.nan
     g1 = recall_goal(m1, (10, 10, 2), pos, (500.0, 500.0), 7000.0, 1, 1.0, 0.001)
     assert g1.cell == _flat(6, 5, 0)
+    # seen from the other corner, (0.5, 9.5) km with T_virtual 4 km, and 0.9 remembered at
+    # both depths of column (0, 6), 3 km off (within T_virtual, in none of the strips'
+    # boxes): of the three boxes holding 6.0 the nearest is on (7, 8) (7.07 km against
+    # 7.28 for (7, 7)), x 6-8 and y 7-9; its nearest strip cell is (6, 9), 6.0 km off
+    # (6.18 for (6, 8)). A box's sum adds back the water below and left of it, which for
+    # the box on (7, 8) holds that column
+    m2 = m.copy()
+    m2[[_flat(0, 6, 0), _flat(0, 6, 1)]] = 0.9
+    g2 = recall_goal(m2, (10, 10, 2), pos, (500.0, 9500.0), 4000.0, 1, 1.0, 0.001)
+    assert g2.cell == _flat(6, 9, 0) and g2.label == "recalled from the internal map"
 
 
 def test_an_idle_org_recalls_strips_either_side_of_a_cleared_column():
