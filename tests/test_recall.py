@@ -252,7 +252,7 @@ def test_an_idle_org_recalls_strips_either_side_of_a_cleared_column():
     """The ORG of the tests above (at (8, 8.2) km, T_virtual 16 km, reach 3 columns)
     remembers two strips of 0.4 (every depth) at x 30 and x 36 km, y 6-9 km, with column 33
     between them cleared to 1e-20, and nothing else. Only boxes centred on x 33 (x 30-36)
-    hold both strips: 2 x 4 x 0.4 x 13 depths; of those the nearest is (33, 8). Its own
+    hold both strips: 2 x 4 x 0.4 x 4 depths; of those the nearest is (33, 8). Its own
     water is 1e-20, so the goal must come from its box: the nearest of the strips' cells,
     (30, 8), centre (30.5, 8.5) km, PROB 0.4 / 0.4 = 1 (the top remembered). The ORG is idle
     (the sensed 0.01, PROB 0.025, fires below 0.02) and heads for it alone, bearing
