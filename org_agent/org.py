@@ -2,7 +2,9 @@
 
 1. Sense: every stimulus within T_virtual REACTs (in a fleet, a cell another sensed
    vessel is nearer to counts for less: org.claim_nearer); the top N by membership
-   indicator are the attention focus; their effects become velocities and are averaged.
+   indicator are the attention focus (a fleet's vessel takes the top N water columns,
+   each by its best cell: org.attend_columns); their effects become velocities and are
+   averaged.
 2. Long-term: the dynamic goal is learned, the goals react and their reaction is
    averaged with the reactive one (or drives alone when fewer than MinRtStimuli react,
    or when nothing sensed is worth reacting to: then the goal is far water recalled from
@@ -130,6 +132,9 @@ class Org:
         self.returns_seen = np.zeros(n_cells, dtype=bool)
         grid = Grid.from_spec(scenario.grid)
         self._grid_shape = grid.shape
+        self._nz = int(grid.nz)
+        #: a fleet's vessel attends to water columns, a vessel alone to cells (org.attend_columns)
+        self._by_column = bool(o.attend_columns) and len(scenario.vessels) > 1
         self._cell_pos = grid.positions() if grid.n == n_cells else None  # what recall_goal reads
         self._reach_cols = int(round(space.t_physical / grid.cell_x))
         self.iteration = 0
@@ -183,7 +188,8 @@ class Org:
         indicator = np.where(ok & (r.indicator >= self.spec.min_firing), r.indicator, 0.0)  # no NaN
         reacting = indicator > 0
         n_reacting = int(np.count_nonzero(reacting))
-        win = attention_focus(indicator, self.num_objects, finite=True)
+        cols = stim.idx // self._nz if self._by_column else None  # a cell's water column (world.grid)
+        win = attention_focus(indicator, self.num_objects, finite=True, groups=cols, group_size=self._nz)
         v_rt = None
         if win.size:
             v_rt = mean(dist_effect_to_velocity(space, org_xy, stim.pos[win], ddist[win, 0]), axis=0)

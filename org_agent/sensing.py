@@ -283,11 +283,29 @@ def _bounds(src: np.ndarray) -> tuple:
     return lo, hi
 
 
-def attention_focus(indicator: np.ndarray, n: int, finite: bool = False) -> np.ndarray:
+def attention_focus(indicator: np.ndarray, n: int, finite: bool = False, groups: np.ndarray | None = None,
+                    group_size: int = 0) -> np.ndarray:
     """Indices of the top ``n`` stimuli by membership indicator (> 0), best first; ties
     go to the lower index so the choice is deterministic. ``finite``: the caller knows
     ``indicator`` holds no NaN, so the n-th largest value can be found without first
-    gathering the positive ones (the same choice)."""
+    gathering the positive ones (the same choice).
+
+    ``groups`` (S,): a group per stimulus (a fleet's ORG passes each cell's water
+    column): at most one winner per group, its best stimulus, so the focus is the top
+    ``n`` groups ranked by their best. With ``group_size`` (no group holds more stimuli)
+    only the top ``n x group_size`` stimuli are looked at: the n-th group's best has at
+    most n - 1 groups' stimuli above it."""
+    if groups is None:
+        return _top(indicator, n, finite)
+    ind = np.asarray(indicator)
+    m = ind.size if group_size <= 0 else min(ind.size, n * int(group_size))
+    cand = _top(ind, m, finite) if n > 0 else np.zeros(0, dtype=np.intp)
+    _, first = np.unique(np.asarray(groups)[cand], return_index=True)  # each group's first, i.e. best
+    return cand[np.sort(first)[:n]]
+
+
+def _top(indicator: np.ndarray, n: int, finite: bool) -> np.ndarray:
+    """The top ``n`` of :func:`attention_focus` without groups."""
     ind = np.asarray(indicator)
     if n <= 0:  # no attention (NUM_OBJECTS is at least 1 in the ORG; a caller may ask)
         return np.zeros(0, dtype=np.intp)

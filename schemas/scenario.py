@@ -316,6 +316,15 @@ class OrgSpec(_Model):
     #: its position this many steps ahead (its last step repeated) than this vessel is
     #: claimed as well; 0: from where it is only (docs/notes-search.md section 36)
     claim_ahead_steps: int = Field(5, ge=0, le=50)
+    #: in a fleet (more than one vessel), the attention focus is the top N water columns,
+    #: each ranked by its best cell, not the top N cells. With 13 depth levels the seed's
+    #: ten winners are often the depths of one column, one direction, and a fleet's
+    #: vessel chases the fringe of its own cleared water in loops; over ten columns it
+    #: heads down the middle of the unswept water. A vessel alone keeps the top N cells:
+    #: their one direction is what lets it follow the edge of its cleared water round in
+    #: a spiral, and ten columns break it (docs/notes-search.md section 40). False: the
+    #: top N cells for every vessel (the seed)
+    attend_columns: bool = True
     #: instinct 4's aim for a vessel searching alone, ``sir_reach``: the SE this share of
     #: geometries stays below at T_physical (the SE table over positions, bearings and
     #: target depths), floored at 0 dB. A sonar that still detects well at its reach

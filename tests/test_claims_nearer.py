@@ -123,13 +123,14 @@ def test_a_stimuli_message_with_velocities_that_do_not_match_the_vessels_is_refu
         StimuliMsg.of("r1", stim)
 
 
-def _patch_world(share: float, sharing: str):
+def _patch_world(share: float, sharing: str, attend_columns: bool = True):
     """A patch of high P_ND 2.5 km from v0 and 5.5 km from v1 (x = 14 km splits their
     Voronoi cells), a prior of 0.2 elsewhere; T_physical 3 km."""
     sc = Scenario.model_validate({
         "name": "patch", "grid": {"size_m": [24000.0, 24000.0, 195.0], "prior": 0.2,
                                   "hotspots": [{"x_m": 15500.0, "y_m": 12500.0, "radius_m": 1500.0, "p": 0.9}]},
-        "sensing": {"t_physical_m": 3000.0}, "org": {"claim_nearer": share, "claim_ahead_steps": 0},
+        "sensing": {"t_physical_m": 3000.0},
+        "org": {"claim_nearer": share, "claim_ahead_steps": 0, "attend_columns": attend_columns},
         "speculation": {"enabled": False},
         "vessels": [{"id": "v0", "start_m": [18000.0, 12000.0, 0.0], "heading_deg": 90.0},
                     {"id": "v1", "start_m": [10000.0, 12000.0, 0.0], "heading_deg": 90.0}]})
@@ -137,34 +138,48 @@ def _patch_world(share: float, sharing: str):
     return w, make_org(sc, w, "v1")
 
 
+@pytest.mark.parametrize("attend_columns", [False, True])
 @pytest.mark.parametrize("sharing", ["map", "map+rules", "none"])
-def test_a_vessel_leaves_the_patch_another_is_nearer_to(sharing):
-    """With a shared map v1 senses v0 (within T_virtual). Without claims most of its
-    attention is on the patch in v0's cell (x = 14.5 km: the richest water it senses);
-    with the shipped half share none of it is: the patch's tail on v1's side of x = 14 km
-    is worth more than half the patch. With sharing none v1 senses only what lies within
-    T_physical (3 km; v0 is 8 km off), so nothing is claimed and it attends to the patch."""
+def test_a_vessel_leaves_the_patch_another_is_nearer_to(sharing, attend_columns):
+    """With a shared map v1 senses v0 (within T_virtual). Without claims its attention
+    is on the patch in v0's cell (x = 14.5 km: the richest water it senses): its best
+    winner, and most of its ten winning cells; with the shipped half share the patch's
+    tail on v1's side of x = 14 km is worth more than half the patch, so none of the ten
+    cells is in v0's cell. Over ten columns (org.attend_columns, a fleet's default) the
+    tail's columns are fewer than ten and the claimed patch, at half, is still richer
+    than the prior (0.45 against 0.2), so some claimed columns stay among the ten: the
+    best winner is the tail's, and fewer are claimed. With sharing none v1 senses only
+    what lies within T_physical (3 km; v0 is 8 km off), so nothing is claimed and it
+    attends to the patch."""
     attended = {}
     for share in (1.0, 0.5):
-        w, org = _patch_world(share, sharing)
+        w, org = _patch_world(share, sharing, attend_columns)
         stim = w.sense("v1")
         assert stim.others.shape == ((0, 3) if sharing == "none" else (1, 3))
         d = org.decide(stim)
         at = {int(c): k for k, c in enumerate(stim.idx)}
         k = np.array([at[int(c)] for c in d.winners])
         attended[share] = nearer_claims(stim.pos[k], stim.dist[k], np.array([w.vessels["v0"].position]))
-    assert attended[1.0].sum() >= 5
-    assert attended[0.5].sum() == (attended[1.0].sum() if sharing == "none" else 0)
+    assert attended[1.0][0] and attended[1.0].sum() >= 5
+    if sharing == "none":
+        assert (attended[0.5] == attended[1.0]).all()
+    elif attend_columns:
+        assert not attended[0.5][0] and attended[0.5].sum() < attended[1.0].sum()
+    else:
+        assert attended[0.5].sum() == 0
 
 
 def _rich_patch(ahead: int = 5, x_m: float = 15500.0, radius_m: float = 1500.0) -> Scenario:
     """A patch far richer than the prior (0.95 against 0.05) at (``x_m``, 12.5 km); v0
-    heads west, toward v1 (0.3996 km a step: five steps ahead it is at (16.002, 12) km)."""
+    heads west, toward v1 (0.3996 km a step: five steps ahead it is at (16.002, 12) km).
+    The ORGs attend to the top ten cells: claimed at half, the patch is still far richer
+    than the prior, so over ten columns (org.attend_columns) every column of it would win
+    claimed or not, and the count of claimed winners would say little."""
     return Scenario.model_validate({
         "name": "patch", "grid": {"size_m": [24000.0, 24000.0, 195.0], "prior": 0.05,
                                   "hotspots": [{"x_m": x_m, "y_m": 12500.0, "radius_m": radius_m, "p": 0.95}]},
         "sensing": {"t_physical_m": 3000.0}, "speculation": {"enabled": False}, "run": {"iterations": 2},
-        "org": {"claim_ahead_steps": ahead},
+        "org": {"claim_ahead_steps": ahead, "attend_columns": False},
         "vessels": [{"id": "v0", "start_m": [18000.0, 12000.0, 0.0], "heading_deg": 180.0},
                     {"id": "v1", "start_m": [10000.0, 12000.0, 0.0], "heading_deg": 90.0}]})
 

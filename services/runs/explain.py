@@ -74,6 +74,9 @@ class RuleContext:
         self.step_m = float(phys.get("speed_mps", 4.44)) * float(phys.get("dt_s", 90.0))
         self.iterations = float(scenario.get("run", {}).get("iterations", 150))
         self.ts_sigma = float(scenario.get("sonar", {}).get("ts_sigma_db", 6.0))
+        #: a fleet's ORG attends to water columns (org.attend_columns), a lone one to cells
+        self.by_column = bool(scenario.get("org", {}).get("attend_columns", False)) and \
+            len(scenario.get("vessels", [])) > 1
 
     @classmethod
     def default(cls) -> "RuleContext":
@@ -300,7 +303,8 @@ def explain_decision(d: dict, ctx: RuleContext, rules_at: dict[int, dict], final
         if after is not None and after.get("sonar_depth_m") not in (None, before.get("sonar_depth_m")):
             where += f" (to {after['sonar_depth_m']:.0f} m)"
     out = [f"iteration {iteration}, vessel {vid}{where}: {d.get('n_sensed', '?')} stimuli sensed, "
-           f"{d.get('n_reacting', '?')} reacting, attention width {d.get('attention', '?')}"]
+           f"{d.get('n_reacting', '?')} reacting, attention width {d.get('attention', '?')}"
+           + (" water columns" if ctx.by_column else "")]
     ids = d.get("rules", [])
     strengths = d.get("strengths", [])
     stimuli = d.get("stimuli") or []
