@@ -72,7 +72,7 @@ _COLUMNS = [((14.5, 11.5), 0.9), ((11.5, 14.5), 0.8), ((8.5, 11.5), 0.7), ((11.5
 
 
 def _scenario(vessels: int, attend: bool | None = None) -> Scenario:
-    org = {"relative_prob": True} if attend is None else {"attend_columns": attend}
+    org = {} if attend is None else {"attend_columns": attend}  # None: the default
     return Scenario.model_validate({
         "name": "columns", "grid": {"size_m": [24000.0, 24000.0, 195.0], "prior": 0.05},
         "sensing": {"t_physical_m": 3000.0}, "speculation": {"enabled": False}, "run": {"iterations": 2},

@@ -173,8 +173,8 @@ def _rich_patch(ahead: int = 5, x_m: float = 15500.0, radius_m: float = 1500.0) 
     """A patch far richer than the prior (0.95 against 0.05) at (``x_m``, 12.5 km); v0
     heads west, toward v1 (0.3996 km a step: five steps ahead it is at (16.002, 12) km).
     The ORGs attend to the top ten cells: claimed at half, the patch is still far richer
-    than the prior, so over ten columns (org.attend_columns) every column of it would win
-    claimed or not, and the count of claimed winners would say little."""
+    than the prior, so over ten columns (org.attend_columns) its claimed columns would
+    still be among the winners, and the count of claimed winners would say little."""
     return Scenario.model_validate({
         "name": "patch", "grid": {"size_m": [24000.0, 24000.0, 195.0], "prior": 0.05,
                                   "hotspots": [{"x_m": x_m, "y_m": 12500.0, "radius_m": radius_m, "p": 0.95}]},
