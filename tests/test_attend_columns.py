@@ -40,6 +40,17 @@ def test_one_winner_per_group_its_best():
             assert list(attention_focus(ind, 0, finite, groups, size)) == []
     # without groups the top cells may share a group: 2, then 5 and 6 (group 3 twice)
     assert list(attention_focus(ind, 3)) == [2, 5, 6]
+    # groups without a size: every stimulus looked at (not the top 3, which hold two groups)
+    assert list(attention_focus(ind, 3, groups=groups)) == [2, 5, 1]
+
+
+def test_the_nth_largest_zero_on_the_fast_path_is_no_winner():
+    """Two positive indicators of four and n = 3: the third largest is 0, so only the two
+    win, on the decision's path (``finite``) too, with groups or without."""
+    ind = np.array([0.0, 0.5, 0.0, 0.3])
+    for finite in (False, True):
+        assert list(attention_focus(ind, 3, finite)) == [1, 3]
+        assert list(attention_focus(ind, 3, finite, np.arange(4), 1)) == [1, 3]
 
 
 def test_the_nth_group_lies_within_n_times_the_group_size():
