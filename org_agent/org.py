@@ -132,7 +132,6 @@ class Org:
         self.returns_seen = np.zeros(n_cells, dtype=bool)
         grid = Grid.from_spec(scenario.grid)
         self._grid_shape = grid.shape
-        self._nz = int(grid.nz)
         #: a fleet's vessel attends to water columns, a vessel alone to cells (org.attend_columns)
         self._by_column = bool(o.attend_columns) and len(scenario.vessels) > 1
         self._cell_pos = grid.positions() if grid.n == n_cells else None  # what recall_goal reads
@@ -188,8 +187,9 @@ class Org:
         indicator = np.where(ok & (r.indicator >= self.spec.min_firing), r.indicator, 0.0)  # no NaN
         reacting = indicator > 0
         n_reacting = int(np.count_nonzero(reacting))
-        cols = stim.idx // self._nz if self._by_column else None  # a cell's water column (world.grid)
-        win = attention_focus(indicator, self.num_objects, finite=True, groups=cols, group_size=self._nz)
+        nz = self._grid_shape[2]
+        cols = stim.idx // nz if self._by_column else None  # a cell's water column (world.grid)
+        win = attention_focus(indicator, self.num_objects, finite=True, groups=cols, group_size=nz)
         v_rt = None
         if win.size:
             v_rt = mean(dist_effect_to_velocity(space, org_xy, stim.pos[win], ddist[win, 0]), axis=0)
