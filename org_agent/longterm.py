@@ -25,10 +25,11 @@ import numpy as np
 from org_agent.action import dist_effect_to_velocity, mean
 from org_agent.memory import Core
 from org_agent.properties import EXTERNAL, LONGTERM, P, PropertySpace
+from org_agent.sensing import nearer_claims
 from org_agent.symbols import MemoryObject, PropertyObject, StimulusBatch
 
 __all__ = ["goal_from_stimulus", "static_goal", "longterm_reaction", "current_waypoint", "reach_waypoints",
-           "recall_goal", "GOAL_TYPE"]
+           "recall_goal", "claimed_goal", "GOAL_TYPE"]
 
 GOAL_TYPE = EXTERNAL | LONGTERM
 #: the first columns of POS, DIST and PROB
@@ -48,12 +49,15 @@ def goal_from_stimulus(batch: StimulusBatch, i: int, cell: int) -> MemoryObject:
 
 
 def recall_goal(internal_map: np.ndarray, shape, cell_pos: np.ndarray, org_xy, t_virtual: float, reach: int,
-                scale: float, best_sensed: float, returns_seen: np.ndarray | None = None) -> MemoryObject | None:
+                scale: float, best_sensed: float, returns_seen: np.ndarray | None = None,
+                region: np.ndarray | None = None, beyond: float | None = None) -> MemoryObject | None:
     """The water an idle ORG recalls as its dynamic goal, or None.
 
     Of the cells the ORG remembers (``internal_map`` finite, (nx, ny, nz) ``shape``, flat
-    in x, y, depth order) beyond ``t_virtual`` of ``org_xy`` and with no registered
-    return seen (``returns_seen``), take the column whose (2 reach + 1)^2 columns around
+    in x, y, depth order) beyond ``t_virtual`` of ``org_xy`` (or beyond ``beyond``) and
+    with no registered return seen (``returns_seen``), and with ``region`` only those in
+    it (the water a fleet's vessel claims: :func:`claimed_goal`; the others hold no mass
+    for it), take the column whose (2 reach + 1)^2 columns around
     it hold the most remembered P_ND (the mass a pass there could reduce; ``reach`` is
     T_physical in columns; a box with no such cell is passed over), the nearest such column
     among equals (then the lowest index), and in its box the most probable of those cells
@@ -68,7 +72,9 @@ def recall_goal(internal_map: np.ndarray, shape, cell_pos: np.ndarray, org_xy, t
     known = np.isfinite(m)
     if returns_seen is not None:
         known &= ~np.asarray(returns_seen, dtype=bool)
-    cand = np.where(known & (d > t_virtual), m, 0.0)  # NaN-free
+    if region is not None:
+        known &= np.asarray(region, dtype=bool)
+    cand = np.where(known & (d > (t_virtual if beyond is None else beyond)), m, 0.0)  # NaN-free
     col_best = cand.reshape(nx, ny, nz).max(axis=2)
     if not np.count_nonzero(col_best > 0):
         return None
@@ -101,6 +107,30 @@ def recall_goal(internal_map: np.ndarray, shape, cell_pos: np.ndarray, org_xy, t
     cond = PropertyObject(GOAL_TYPE).set(P.POS, np.asarray(cell_pos[i], dtype=float)).set(P.PROB, p)
     cond.set(P.DIST, min(float(d[i]), float(t_virtual)))
     return MemoryObject(cond, None, origin="goal", label="recalled from the internal map", cell=i)
+
+
+def claimed_goal(internal_map: np.ndarray, shape, cell_pos: np.ndarray, org_xy, others, t_physical: float,
+                 t_virtual: float, reach: int, scale: float,
+                 returns_seen: np.ndarray | None = None) -> MemoryObject | None:
+    """A fleet vessel's dynamic goal: the water it claims, or None (no other vessel sensed,
+    or nothing claimed beyond T_physical).
+
+    The vessel claims the cells no other sensed vessel (``others``, (K, 3)) lies nearer to
+    (its Voronoi cell, :func:`org_agent.sensing.nearer_claims`; a tie stays its own). Of
+    those it remembers beyond ``t_physical``, the goal is :func:`recall_goal`'s: the column
+    whose (2 reach + 1)^2 box holds the most claimed P_ND, and in that box the most probable
+    claimed cell; any PROB above 0 will do. The fleet divides the water left by nearness,
+    and each vessel keeps a goal in its own share, however far it lies."""
+    others = np.asarray(others, dtype=float).reshape(-1, 3)
+    if not others.shape[0]:
+        return None
+    d = np.hypot(cell_pos[:, 0] - float(org_xy[0]), cell_pos[:, 1] - float(org_xy[1]))
+    mine = ~nearer_claims(cell_pos, d, others)
+    goal = recall_goal(internal_map, shape, cell_pos, org_xy, t_virtual, reach, scale, 0.0, returns_seen,
+                       region=mine, beyond=t_physical)
+    if goal is not None:
+        goal.label = "the densest water this vessel claims"
+    return goal
 
 
 def static_goal(xyz, prob: float = 1.0) -> MemoryObject:

@@ -24,8 +24,8 @@ import numpy as np
 
 from org_agent.action import attention_change, dist_effect_to_velocity, mean
 from org_agent.decision import constraint_rule, internal_longterm, self_reflect
-from org_agent.longterm import (current_waypoint, goal_from_stimulus, longterm_reaction, reach_waypoints, recall_goal,
-                               static_goal)
+from org_agent.longterm import (claimed_goal, current_waypoint, goal_from_stimulus, longterm_reaction,
+                               reach_waypoints, recall_goal, static_goal)
 from org_agent.memory import Core
 from org_agent.properties import EXTERNAL, INTERNAL, LONGTERM, REACTIVE, P, PropertySpace
 from org_agent.rules import instincts_for, parse_rule, rule_text
@@ -132,8 +132,10 @@ class Org:
         self.returns_seen = np.zeros(n_cells, dtype=bool)
         grid = Grid.from_spec(scenario.grid)
         self._grid_shape = grid.shape
-        #: a fleet's vessel attends to water columns, a vessel alone to cells (org.attend_columns)
-        self._by_column = bool(o.attend_columns) and len(scenario.vessels) > 1
+        #: more than one vessel: a fleet's vessel attends to water columns, a vessel alone to
+        #: cells (org.attend_columns), and its dynamic goal is the water it claims (org.claimed_goal)
+        self._fleet = len(scenario.vessels) > 1
+        self._by_column = bool(o.attend_columns) and self._fleet
         self._cell_pos = grid.positions() if grid.n == n_cells else None  # what recall_goal reads
         self._reach_cols = int(round(space.t_physical / grid.cell_x))
         self.iteration = 0
@@ -223,8 +225,15 @@ class Org:
             recalled = recall_goal(self.internal_map, self._grid_shape, self._cell_pos, org_xy, space.t_virtual,
                                    self._reach_cols, scale, float(far[best]), self.returns_seen) \
                 if recall and self._cell_pos is not None else None
+            # a fleet's vessel that senses another: the densest water it claims (its share)
+            claimed = claimed_goal(self.internal_map, self._grid_shape, self._cell_pos, org_xy, stim.others,
+                                   space.t_physical, space.t_virtual, self._reach_cols, scale, self.returns_seen) \
+                if recalled is None and self.spec.claimed_goal and self._fleet and self._cell_pos is not None \
+                else None
             if recalled is not None:
                 self.core.learn(recalled, self.iteration)
+            elif claimed is not None:
+                self.core.learn(claimed, self.iteration)
             elif far[best] > 0:
                 goal = goal_from_stimulus(batch, int(best), int(stim.idx[best]))
                 ev = self.core.learn(goal, self.iteration)

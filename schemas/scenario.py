@@ -325,6 +325,15 @@ class OrgSpec(_Model):
     #: a spiral, and ten columns break it (docs/notes-search.md section 40). False: the
     #: top N cells for every vessel (the seed)
     attend_columns: bool = True
+    #: in a fleet, a vessel's dynamic goal (VI.C.1) is the water it claims: of the cells
+    #: it remembers beyond T_physical that no other sensed vessel lies nearer to (its
+    #: Voronoi cell, as the claims by nearness divide the water), the column whose
+    #: T_physical box holds the most P_ND, and there the most probable cell
+    #: (:func:`org_agent.longterm.claimed_goal`). The fleet divides the water left, and
+    #: each vessel keeps a goal in its own share however far it lies; an idle vessel's
+    #: recall still comes first. False: the far stimulus the instincts rank best (VI.C.1;
+    #: docs/notes-search.md section 41)
+    claimed_goal: bool = True
     #: instinct 4's aim for a vessel searching alone, ``sir_reach``: the SE this share of
     #: geometries stays below at T_physical (the SE table over positions, bearings and
     #: target depths), floored at 0 dB. A sonar that still detects well at its reach
