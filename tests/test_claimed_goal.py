@@ -52,7 +52,7 @@ def test_the_goal_is_the_densest_water_the_vessel_claims_not_the_densest_there_i
     is again the nearest, beyond T_physical."""
     pos, m = _cells(12, 6), _two_blobs()
     g = claimed_goal(m, (12, 6, 1), pos, VESSEL, OTHER, 1000.0, 16000.0, 1, 1.5)
-    assert g.cell == _flat(1, 1) and g.origin == "goal" and "claims" in g.label
+    assert g.cell == _flat(1, 1) and g.origin == "goal" and g.label == "the densest water this vessel claims"
     assert g.condition.get(P.POS) == pytest.approx([1500.0, 1500.0, -30.0])
     assert g.condition.get(P.PROB) == 0.75  # 0.5 x 1.5
     assert g.condition.get(P.DIST) == pytest.approx(math.hypot(1000.0, 1500.0))
@@ -64,6 +64,26 @@ def test_the_goal_is_the_densest_water_the_vessel_claims_not_the_densest_there_i
     g2 = claimed_goal(m, (12, 6, 1), pos, (9500.0, 3000.0), np.array([[2500.0, 3000.0, 0.0]]), 1000.0, 16000.0,
                       1, 1.0)
     assert divmod(g2.cell, 6)[0] in (10, 11)
+
+
+def test_the_claims_follow_the_bisector():
+    """The vessel at (1.5, 4.5) km, the other at (8.5, 4.5) km: the bisector is x = 5 km.
+    The vessel's block, columns x 3-4, y 4-5, holds 0.5 but 0.6 at (4, 4); the cell
+    centres lie 2.0-3.16 km from it and 4.0-5.1 km from the other, so all four are its own
+    (the nearest, (4.5, 4.5), by 3.0 against 4.0 km). The block of 0.9 at x 5-6, y 0-1 lies
+    nearer the other (e.g. (5.5, 1.5): 4.24 against 5.0 km). T_physical 0.5 km, reach 1:
+    the four boxes holding the whole own block tie at 2.1, the nearest column is (3, 4)
+    (2.0 km), and in its box the most probable cell is (4, 4)."""
+    pos = _cells(12, 6)
+    m = np.zeros(72)
+    for ix, iy in ((3, 4), (3, 5), (4, 5)):
+        m[_flat(ix, iy)] = 0.5
+    m[_flat(4, 4)] = 0.6
+    for ix, iy in ((5, 0), (5, 1), (6, 0), (6, 1)):
+        m[_flat(ix, iy)] = 0.9
+    g = claimed_goal(m, (12, 6, 1), pos, (1500.0, 4500.0), np.array([[8500.0, 4500.0, 0.0]]), 500.0, 16000.0, 1, 1.0)
+    assert g.cell == _flat(4, 4)
+    assert g.condition.get(P.PROB) == 0.6
 
 
 def test_no_other_vessel_sensed_no_claimed_goal():
