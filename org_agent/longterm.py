@@ -9,7 +9,9 @@
   attracts. After the last one the ORG reacts as before.
 - Dynamic goals (VI.C.1): each iteration the highest-ranked stimulus with
   T_physical < d <= T_virtual is learned into the long-term row (LEARN merges it with a
-  similar remembered one). The row is finite, so old goals give way.
+  similar remembered one). The row is finite, so old goals give way. An idle ORG recalls
+  far water instead (:func:`recall_goal`), and a fleet's vessel that senses another takes
+  the densest water it claims (:func:`claimed_goal`).
 
 Each iteration every remembered goal is refreshed (its distance from the vessel, its P_ND
 from the ORG's internal map) and REACTs against the long-term rules, without ranking.
