@@ -113,7 +113,8 @@ def test_separation_off_leaves_the_move_alone():
     assert moves[True][0] < moves[False][0] - 0.5 * sc.physics.step_m  # pushed west, away from v1 to its east
 
 
-def _spread_after(tmp_path, tag, separation: bool, iterations: int = 20, instincts=("instinct3",)):
+def _spread_after(tmp_path, tag, separation: bool, iterations: int = 20, instincts=("instinct3",),
+                  claimed_goal: bool = False):
     import itertools
     import json
 
@@ -124,6 +125,7 @@ def _spread_after(tmp_path, tag, separation: bool, iterations: int = 20, instinc
     if instincts is not None:
         sc.org.instincts = list(instincts)
     sc.org.separation = separation
+    sc.org.claimed_goal = claimed_goal  # off: the separation rules alone (the claimed goals spread a fleet too)
     run_local(sc, tmp_path / tag, iterations=iterations, plots=False)
     rows = [json.loads(x) for x in (tmp_path / tag / "trajectory.jsonl").read_text().splitlines()]
     pos = {r["vessel"]: r["position"][:2] for r in rows if r["iteration"] == iterations}
@@ -138,8 +140,9 @@ def test_a_fleet_leaving_one_harbour_spreads(tmp_path):
     closer than that a vessel is pushed away by more than half a step. After 20 iterations
     (8 km sailed each) every pair is at least d* / 2 apart and the mean pair d*; without the
     rules they sail together. That is with the seed's instinct 3 (the harbour fleet's rules
-    before the shipped default became instinct 4); with the shipped rules every pair is
-    still at least d* / 2 apart."""
+    before the shipped default became instinct 4) and VI.C.1's goal (the claimed goals
+    spread a fleet by themselves: docs/notes-search.md section 41); with the shipped rules
+    and goals every pair is still at least d* / 2 apart."""
     sc = load_scenario("harbour-x3")
     w, org = _org(sc)
     W, tv = org.space.sweep_width, sc.sensing.t_virtual_m
@@ -149,5 +152,5 @@ def test_a_fleet_leaving_one_harbour_spreads(tmp_path):
     assert min(spread) > d_star / 2 and sum(spread) / len(spread) > d_star
     together = _spread_after(tmp_path, "nosep", False)
     assert sum(together) / len(together) < d_star / 2
-    shipped = _spread_after(tmp_path, "shipped", True, instincts=None)
+    shipped = _spread_after(tmp_path, "shipped", True, instincts=None, claimed_goal=True)
     assert min(shipped) > d_star / 2
