@@ -132,10 +132,8 @@ class Org:
         self.returns_seen = np.zeros(n_cells, dtype=bool)
         grid = Grid.from_spec(scenario.grid)
         self._grid_shape = grid.shape
-        #: more than one vessel: a fleet's vessel attends to water columns, a vessel alone to
-        #: cells (org.attend_columns), and its dynamic goal is the water it claims (org.claimed_goal)
-        self._fleet = len(scenario.vessels) > 1
-        self._by_column = bool(o.attend_columns) and self._fleet
+        #: a fleet's vessel attends to water columns, a vessel alone to cells (org.attend_columns)
+        self._by_column = bool(o.attend_columns) and len(scenario.vessels) > 1
         self._cell_pos = grid.positions() if grid.n == n_cells else None  # what recall_goal reads
         self._reach_cols = int(round(space.t_physical / grid.cell_x))
         self.iteration = 0
@@ -225,11 +223,11 @@ class Org:
             recalled = recall_goal(self.internal_map, self._grid_shape, self._cell_pos, org_xy, space.t_virtual,
                                    self._reach_cols, scale, float(far[best]), self.returns_seen) \
                 if recall and self._cell_pos is not None else None
-            # a fleet's vessel that senses another: the densest water it claims (its share)
+            # a fleet's vessel that senses another: the densest water it claims (its share;
+            # None without another sensed vessel, so a vessel alone keeps VI.C.1's goal)
             claimed = claimed_goal(self.internal_map, self._grid_shape, self._cell_pos, org_xy, stim.others,
                                    space.t_physical, space.t_virtual, self._reach_cols, scale, self.returns_seen) \
-                if recalled is None and self.spec.claimed_goal and self._fleet and self._cell_pos is not None \
-                else None
+                if recalled is None and self.spec.claimed_goal and self._cell_pos is not None else None
             if recalled is not None:
                 self.core.learn(recalled, self.iteration)
             elif claimed is not None:
