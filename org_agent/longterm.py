@@ -89,7 +89,10 @@ def recall_goal(internal_map: np.ndarray, shape, cell_pos: np.ndarray, org_xy, t
         c[1:, 1:] = a.cumsum(0).cumsum(1)
         return (c[x1][:, y1] - c[x0][:, y1] - c[x1][:, y0] + c[x0][:, y0]).ravel()
 
-    mass = box_sums(np.where(known, m, 0.0).reshape(nx, ny, nz).sum(axis=2))
+    # the sums of a box of nearly cleared water come out of the cumulative sums a few ulps
+    # of the water around it below 0 (0.9 + 0.1 + ... less the same in another order), and
+    # a maximum below 0 would leave no box at the tie test below: no box holds less than 0
+    mass = np.maximum(box_sums(np.where(known, m, 0.0).reshape(nx, ny, nz).sum(axis=2)), 0.0)
     mass = np.where(box_sums((col_best > 0).astype(float)) > 0.5, mass, -1.0)  # a box with a candidate
     top = np.flatnonzero(mass >= mass.max() * (1.0 - 1e-9))  # equal masses, whatever the box sums' rounding
     col_d = d.reshape(nx * ny, nz)[top, 0]

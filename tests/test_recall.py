@@ -272,3 +272,28 @@ def test_an_idle_org_recalls_strips_either_side_of_a_cleared_column():
     assert goals[0].condition.get(P.PROB) == pytest.approx(1.0)
     assert d.lt_goals == 1 and [m for _, m in d.lt_trace] == pytest.approx([1.0])
     assert _bearing(d.intended) == pytest.approx(math.degrees(math.atan2(300.0, 22500.0)), abs=1e-6)
+
+
+def test_recall_survives_a_box_whose_cumulative_sums_come_out_below_zero():
+    """A 3 x 3 km area, one depth, the vessel at (0.5, 0.5) km, reach 0, every cell known:
+    P_ND by column (x, y) 0.5 0.5 0.8 / 0.4 0.7 0.7 / 0.9 0.1 and 1e-21 at (2, 2). Beyond
+    2.5 km lies (2, 2) alone (2.83 km; the next, (2, 1) and (1, 2), 2.24 km), so it is the
+    one candidate and the goal, with PROB 1e-21 > 0 and DIST 2.83 km. Its box's sum through
+    the cumulative sums is (2.8 + 0.8 ... less the rest) in floating point, -4.4e-16: with
+    that as the largest mass no box passed the tie test and the call raised an IndexError
+    (found on random-2517 by a balanced-claims variant). The same through claimed_goal with
+    another vessel far off (every cell is this one's)."""
+    from org_agent.longterm import claimed_goal
+
+    m = np.array([0.5, 0.5, 0.8, 0.4, 0.7, 0.7, 0.9, 0.1, 1e-21])
+    pos = _cells(3, 3, [15.0])
+    c = np.zeros((4, 4))
+    c[1:, 1:] = m.reshape(3, 3).cumsum(0).cumsum(1)
+    assert c[3, 3] - c[2, 3] - c[3, 2] + c[2, 2] < 0  # what made the box's sum negative
+    g = recall_goal(m, (3, 3, 1), pos, (500.0, 500.0), 16000.0, 0, 1.0, 0.0, beyond=2500.0)
+    assert g is not None and g.cell == 8
+    assert g.condition.get(P.PROB) == pytest.approx(1e-21)
+    assert g.condition.get(P.DIST) == pytest.approx(2000.0 * math.sqrt(2.0))
+    gc = claimed_goal(m, (3, 3, 1), pos, (500.0, 500.0), np.array([[-50000.0, -50000.0, 0.0]]), 2500.0,
+                      16000.0, 0, 1.0)
+    assert gc is not None and gc.cell == 8
