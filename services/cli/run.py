@@ -192,7 +192,17 @@ def cmd_replay(args) -> int:
         return 2
     for p in plot_run(run):
         print(p)
-    print_summary(json.loads((run / "summary.json").read_text()), run, False)
+    summary = json.loads((run / "summary.json").read_text())
+    print_summary(summary, run, False)
+    from services.runs.run_folder import VIEW_FILE
+
+    if (run / VIEW_FILE).exists():  # where the vessel time went needs every iteration's map
+        from services.runs.effort import effort_lines, plot_effort, run_effort
+
+        e = run_effort(run)
+        for line in effort_lines(e):
+            print(line)
+        print(plot_effort(run, e))
     return 0
 
 
