@@ -65,6 +65,10 @@ def test_a_tiny_suite_writes_suite_json_of_the_declared_shape(tmp_path, capsys):
         assert case["t90"][p] == t
         assert set(case["pos"][p]) == {10, 20} or set(case["pos"][p]) == {"10", "20"}
         assert 0 < case["mean_time_to_detection"][p] <= 41
+        # where the vessel time went, up to t90 or to the end (40 iterations) without it
+        assert r["effort"]["until"] == (r["t90"] if r["t90"] is not None else 40)
+        assert sum(r["effort"]["share"].values()) == pytest.approx(1.0)
+        assert case["sweeping_share"][p]["whole"] == r["effort"]["share"]["sweeping"]
     assert case["ratios"]["org/lawnmower"] == pytest.approx(case["t90"]["org"] / case["t90"]["lawnmower"])
     assert case["ratios"]["org/bound"] == pytest.approx(case["t90"]["org"] / case["bound"]["t90"])
     assert "org/hedac" not in case["ratios"]  # hedac did not run
@@ -102,11 +106,14 @@ def test_baselines_do_not_depend_on_the_run_seed(tmp_path):
         assert out[0] == out[1], name
 
 
-def _rec(seed, t90, iterations=100, mttd=30.0):
-    return {"seed": seed, "t90": t90, "t80": None, "iterations": iterations,
-            "t90_value": t90 if t90 is not None else iterations + 1, "censored": t90 is None,
-            "mean_time_to_detection": mttd, "pos": {"50": 0.5}, "mean_p": {"50": 0.3}, "path_km": 1.0,
-            "alternates_adopted": 0, "speculations": 0, "planner_params": None, "wall_s": 0.1}
+def _rec(seed, t90, iterations=100, mttd=30.0, sweeping=None):
+    r = {"seed": seed, "t90": t90, "t80": None, "iterations": iterations,
+         "t90_value": t90 if t90 is not None else iterations + 1, "censored": t90 is None,
+         "mean_time_to_detection": mttd, "pos": {"50": 0.5}, "mean_p": {"50": 0.3}, "path_km": 1.0,
+         "alternates_adopted": 0, "speculations": 0, "planner_params": None, "wall_s": 0.1}
+    if sweeping is not None:  # (whole, last third)
+        r["effort"] = {"share": {"sweeping": sweeping[0]}, "last_third": {"sweeping": sweeping[1]}}
+    return r
 
 
 def test_medians_ratios_censoring_and_geomean_on_known_numbers(tmp_path):
@@ -126,9 +133,14 @@ def test_medians_ratios_censoring_and_geomean_on_known_numbers(tmp_path):
         results.append({"kind": "bound", "case": cd, "bound": {"t90": bound[c.name]}})
         results.append({"kind": "run", "case": cd, "planner": "lawnmower", "record": _rec(0, t_lm[c.name])})
         for s, t in enumerate(t_org[c.name]):
-            results.append({"kind": "run", "case": cd, "planner": "org", "record": _rec(s, t)})
+            sw = {"A": [(0.9, 0.2), (0.5, 0.6), (0.7, 0.4)]}.get(c.name)
+            results.append({"kind": "run", "case": cd, "planner": "org",
+                            "record": _rec(s, t, sweeping=sw[s] if sw else None)})
     res = summarise(suite, results)
     by = {c["name"]: c for c in res["cases"]}
+    # the share of the vessel time sweeping: the medians of each, not of pairs; none without
+    assert by["A"]["sweeping_share"] == {"org": {"whole": 0.7, "last_third": 0.4}}
+    assert by["B"]["sweeping_share"] == {}
     # medians: A 60, B 90, C median of (101, 101, 40) = 101 (censored, counted as iterations + 1)
     assert [by[n]["t90"]["org"] for n in "ABC"] == [60, 90, 101]
     assert by["C"]["t90_censored"] == {"org": 2, "lawnmower": 0}

@@ -400,6 +400,20 @@ def _at(series, i):
     return series[i] if 0 <= i < len(series) else series[-1]
 
 
+def _effort(run_dir: Path) -> dict | None:
+    """Where the run's vessel time went up to t90 (:mod:`services.runs.effort`): the
+    classes' shares over the whole of it and over its last third; None for a run folder
+    without every iteration's map."""
+    from services.runs.effort import run_effort
+    from services.runs.run_folder import VIEW_FILE
+
+    if not (run_dir / VIEW_FILE).exists():
+        return None
+    e = run_effort(run_dir)
+    return {"until": e["until"], "share": e["share"], "last_third": e["share_by_third"][-1],
+            "swept_per_vessel_iteration": e["swept_per_vessel_iteration"]}
+
+
 def _run_job(job: dict) -> dict:
     """One (case, planner, seed) run, or the bound of a case; in a worker process."""
     t0 = time.perf_counter()
@@ -429,6 +443,7 @@ def _run_job(job: dict) -> dict:
 
             s = run_planned(sc, make_planner(variant.planner, **variant.params), out, seed=seed,
                             sharing=case.sharing, plots=False)
+        effort = _effort(out)
     it = s["iterations"]
     rec = {"seed": seed, "start": start, "t90": s["t90"], "t80": s["t80"], "iterations": it,
            "t90_value": s["t90"] if s["t90"] is not None else it + 1, "censored": s["t90"] is None,
@@ -437,7 +452,7 @@ def _run_job(job: dict) -> dict:
            "mean_p": {str(m): _at(s["mean_p_by_iteration"], m) for m in job["marks"]},
            "path_km": sum(s["path_length_m"].values()) / len(s["path_length_m"]) / 1000.0,
            "alternates_adopted": s["alternates_adopted"], "speculations": s["speculations"],
-           "planner_params": s.get("planner_params"), "wall_s": s["wall_s"]}
+           "planner_params": s.get("planner_params"), "wall_s": s["wall_s"], "effort": effort}
     curves = {"mean_p": s["mean_p_by_iteration"], "pos": s["pos_by_iteration"]}
     return {**job, "record": rec, "curves": curves, "wall_s": time.perf_counter() - t0}
 
@@ -495,7 +510,7 @@ def summarise(suite: Suite, results: list[dict]) -> dict:
     for case in suite.cases:
         slot = by_case[case.name]
         sc = case_scenario(case)
-        t90, cens, pos, mttd, runs, t80, path = {}, {}, {}, {}, {}, {}, {}
+        t90, cens, pos, mttd, runs, t80, path, sweeping = {}, {}, {}, {}, {}, {}, {}, {}
         for pname in suite.planners_of(case):
             recs = sorted(slot["runs"].get(pname, []), key=_replicate)
             if not recs:
@@ -509,6 +524,10 @@ def summarise(suite: Suite, results: list[dict]) -> dict:
             pos[pname] = {m: _median([r["pos"][str(m)] for r in recs]) for m in suite.marks}
             mttd[pname] = _median([r["mean_time_to_detection"] for r in recs])
             path[pname] = _median([r["path_km"] for r in recs])
+            eff = [r["effort"] for r in recs if r.get("effort")]
+            if eff:
+                sweeping[pname] = {"whole": _median([e["share"]["sweeping"] for e in eff]),
+                                   "last_third": _median([e["last_third"]["sweeping"] for e in eff])}
             runs[pname] = recs
         bound = slot["bound"] or {}
         t_all = dict(t90)
@@ -531,6 +550,7 @@ def summarise(suite: Suite, results: list[dict]) -> dict:
             "sonar": None if share is None else SONAR_GROUPS[0] if share >= FULL_SWATH else SONAR_GROUPS[1],
             "t90": t90, "t90_censored": cens, "t80": t80, "ratios": ratios, "ratios_censored": censored_ratios,
             "bound": bound, "pos": pos, "mean_time_to_detection": mttd, "path_km_per_vessel": path,
+            "sweeping_share": sweeping,
             "runs": {p: [{k: v for k, v in r.items() if k != "planner_params"} for r in rs] for p, rs in runs.items()},
             "planner_params": {p: rs[0].get("planner_params") for p, rs in runs.items() if rs[0].get("planner_params")},
             "errors": slot["errors"],
@@ -642,6 +662,14 @@ def format_tables(result: dict) -> str:
     rows = [[c["name"]] + [f"{c['mean_time_to_detection'][p]:.1f}" if c["mean_time_to_detection"].get(p) is not None
                            else "-" for p in planners] for c in result["cases"]]
     out += _table(head, rows)
+    if any(c.get("sweeping_share") for c in result["cases"]):
+        out.append("")
+        out.append("share of the vessel time up to t90 that swept new water, whole / last third "
+                   f"(orgsearch replay: where the vessel time went), {over}")
+        rows = [[c["name"]] + [f"{c['sweeping_share'][p]['whole']:.2f} / {c['sweeping_share'][p]['last_third']:.2f}"
+                               if p in c.get("sweeping_share", {}) else "-" for p in planners]
+                for c in result["cases"]]
+        out += _table(head, rows)
     for m in result["marks"]:
         out.append("")
         out.append(f"POS at iteration {m} (probability a target present at the start is detected), {over}")
