@@ -16,16 +16,17 @@ def space_for(scenario, table, sweep_width: float | None = None, sir_reach: floa
 
 
 def sir_reach_for(scenario, world, vessel_id: str) -> float:
-    """The SE instinct 4 aims at: for a vessel searching alone, the
-    ``org.sir_reach_quantile`` of the SE at the reach (:func:`world.sweep.se_at_reach`;
-    +6.3 dB for the 3 km sonars at 0.95), floored at 0 dB (the SE where Pd(SE) is steepest),
-    so a sonar whose SE falls below 0 inside its reach keeps the instinct's 0 dB. A
-    fleet's vessels keep 0 dB: the far water's pull is what spreads them, and aimed at
-    the reach, far water another vessel claims ranks below cleared water at the aim
-    (docs/notes-search.md section 37)."""
+    """The SE instinct 4 aims at: the ``org.sir_reach_quantile`` of the SE at the reach
+    (:func:`world.sweep.se_at_reach`; +6.3 dB for the 3 km sonars at 0.95), floored at
+    0 dB (the SE where Pd(SE) is steepest), so a sonar whose SE falls below 0 inside its
+    reach keeps the instinct's 0 dB. A fleet's vessels keep 0 dB without
+    ``org.fleet_reach_aim``; with it, water they have searched carries no signal excess
+    (:class:`org_agent.sensing.SensedBatch`'s ``searched_sir``), since aimed at the reach,
+    far water another vessel claims would rank below searched water at the aim
+    (docs/notes-search.md sections 37 and 42)."""
     from world.sweep import se_at_reach
 
-    if len(scenario.vessels) > 1:
+    if len(scenario.vessels) > 1 and not scenario.org.fleet_reach_aim:
         return 0.0
     return max(0.0, se_at_reach(world, vessel_id, scenario.org.sir_reach_quantile))
 

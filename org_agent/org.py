@@ -134,6 +134,9 @@ class Org:
         self._grid_shape = grid.shape
         #: a fleet's vessel attends to water columns, a vessel alone to cells (org.attend_columns)
         self._by_column = bool(o.attend_columns) and len(scenario.vessels) > 1
+        #: a fleet's vessel aiming at the reach: searched water carries no signal excess
+        #: (org.fleet_reach_aim, org_agent.sensing._sir)
+        self._searched_sir = bool(o.fleet_reach_aim) and len(scenario.vessels) > 1 and space.sir_reach > 0
         self._cell_pos = grid.positions() if grid.n == n_cells else None  # what recall_goal reads
         self._reach_cols = int(round(space.t_physical / grid.cell_x))
         self.iteration = 0
@@ -181,7 +184,8 @@ class Org:
             top = float(top)
             scale = 1.0 / top if top > 1e-6 else 1.0
         self.prob_scale = scale
-        batch = SensedBatch(stim, scale, self.area, self.spec.claim_nearer, self.spec.claim_ahead_steps)
+        batch = SensedBatch(stim, scale, self.area, self.spec.claim_nearer, self.spec.claim_ahead_steps,
+                            self._searched_sir)
         r = self.core.react(batch)
         ddist, ok = r.effect(P.DDIST)
         indicator = np.where(ok & (r.indicator >= self.spec.min_firing), r.indicator, 0.0)  # no NaN

@@ -85,21 +85,42 @@ def _prob(stim, prob_scale: float, w: np.ndarray | None) -> np.ndarray:
     return p if w is None else p * w
 
 
+#: with ``searched_sir``: a stimulus whose PROB is below this is water already searched ...
+SEARCHED_PROB = 0.02
+#: ... and its SIR is its SE less this (dB), far from any aim of instinct 4
+SEARCHED_SIR_DROP_DB = 60.0
+
+
+def _sir(stim, prob: np.ndarray, searched_sir: bool) -> np.ndarray:
+    """(S,) SIR: the sensed SE; with ``searched_sir``, SEARCHED_SIR_DROP_DB lower where PROB
+    (``prob``) is below SEARCHED_PROB. Instinct 4's membership is PROB's times SIR's, and
+    the Gaussian's floor leaves searched water (PROB 0: exp(-5) = 0.0067) at an aim above
+    far rich water whose SE lies 20-30 dB off it (about 0.003 with a claim's half PROB):
+    aimed at the reach, a fleet's vessel would circle in its searched water
+    (docs/notes-search.md sections 37 and 42). Searched water carries no signal excess."""
+    if not searched_sir:
+        return stim.se
+    se = np.asarray(stim.se, dtype=float)
+    return np.where(np.asarray(prob) < SEARCHED_PROB, se - SEARCHED_SIR_DROP_DB, se)
+
+
 def stimulus_batch(stim, prob_scale: float = 1.0, area=None, claim_share: float = 1.0,
-                   claim_ahead: int = 0) -> StimulusBatch:
+                   claim_ahead: int = 0, searched_sir: bool = False) -> StimulusBatch:
     """A :class:`world.Stimuli` as one batch of EXTERNAL|REACTIVE symbols; PROB is the
     sensed P_ND times ``prob_scale`` (at most 1), times ``claim_share`` where another
     sensed vessel, or its position ``claim_ahead`` steps ahead, is nearer
-    (:func:`nearer_claims`; 1: no claims); with ``area`` (:func:`area_of`) also EDGE."""
+    (:func:`nearer_claims`; 1: no claims); with ``area`` (:func:`area_of`) also EDGE; SIR
+    is the SE, with ``searched_sir`` far below it for searched water (:func:`_sir`)."""
     S = stim.n
     cols = PropertySpace.cols
     vals = np.zeros((S, PropertySpace.n_cols))
     vals[:, cols(P.DIST)] = stim.dist[:, None]
     vals[:, cols(P.POS)] = stim.pos
-    vals[:, cols(P.PROB)] = _prob(stim, prob_scale, claim_weights(stim, claim_share, claim_ahead))[:, None]
+    prob = _prob(stim, prob_scale, claim_weights(stim, claim_share, claim_ahead))
+    vals[:, cols(P.PROB)] = prob[:, None]
     vals[:, cols(P.ITER)] = stim.last_iter[:, None]
     vals[:, cols(P.DTHETA)] = stim.dtheta[:, None]
-    vals[:, cols(P.SIR)] = stim.se[:, None]
+    vals[:, cols(P.SIR)] = _sir(stim, prob, searched_sir)[:, None]
     vals[:, cols(P.RXSS)] = stim.rxss[:, None]
     active = np.zeros((S, N_PROPS), dtype=bool)
     active[:, list(STIMULUS_PROPS)] = True
@@ -133,8 +154,10 @@ class SensedBatch:
 
     type = EXTERNAL | REACTIVE
 
-    def __init__(self, stim, prob_scale: float = 1.0, area=None, claim_share: float = 1.0, claim_ahead: int = 0):
+    def __init__(self, stim, prob_scale: float = 1.0, area=None, claim_share: float = 1.0, claim_ahead: int = 0,
+                 searched_sir: bool = False):
         self._stim = stim
+        self._searched = bool(searched_sir)
         self._scale = prob_scale
         self._area = area
         self._share, self._ahead = claim_share, claim_ahead
@@ -165,7 +188,7 @@ class SensedBatch:
             elif p == P.DTHETA:
                 src = stim.dtheta
             elif p == P.SIR:
-                src = stim.se
+                src = _sir(stim, self.source(_PROB_COL), self._searched)
             elif p == P.RXSS:
                 src = self._rx
             elif p == P.EDGE and self._area is not None:
@@ -236,7 +259,7 @@ class SensedBatch:
 
     def batch(self) -> StimulusBatch:
         if self._full is None:
-            self._full = stimulus_batch(self._stim, self._scale, self._area, self._share, self._ahead)
+            self._full = stimulus_batch(self._stim, self._scale, self._area, self._share, self._ahead, self._searched)
         return self._full
 
     @property
@@ -265,7 +288,8 @@ class SensedBatch:
         values[cols(P.PROB)] = self._prob_at(i)
         values[cols(P.ITER)] = stim.last_iter[i]
         values[cols(P.DTHETA)] = stim.dtheta[i]
-        values[cols(P.SIR)] = stim.se[i]
+        values[cols(P.SIR)] = stim.se[i] - (SEARCHED_SIR_DROP_DB if self._searched and self._prob_at(i) < SEARCHED_PROB
+                                           else 0.0)
         values[cols(P.RXSS)] = self._rx[i]
         if self._area is not None:
             values[cols(P.EDGE)] = edge_distance(stim.pos[i:i + 1], self._area)[0]

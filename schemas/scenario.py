@@ -334,12 +334,17 @@ class OrgSpec(_Model):
     #: recall still comes first. False: the far stimulus the instincts rank best (VI.C.1;
     #: docs/notes-search.md section 41)
     claimed_goal: bool = True
-    #: instinct 4's aim for a vessel searching alone, ``sir_reach``: the SE this share of
-    #: geometries stays below at T_physical (the SE table over positions, bearings and
-    #: target depths), floored at 0 dB. A sonar that still detects well at its reach
-    #: (T_physical 3 km: +6.3 dB) aims there, so its passes abut; one whose SE falls below 0
-    #: inside its reach keeps 0 dB, and so do a fleet's vessels (docs/notes-search.md 37)
+    #: instinct 4's aim, ``sir_reach``: the SE this share of geometries stays below at
+    #: T_physical (the SE table over positions, bearings and target depths), floored at
+    #: 0 dB. A sonar that still detects well at its reach (T_physical 3 km: +6.3 dB) aims
+    #: there, so its passes abut; one whose SE falls below 0 inside its reach keeps 0 dB
+    #: (docs/notes-search.md 37)
     sir_reach_quantile: float = Field(0.95, ge=0, le=1)
+    #: a fleet's vessels aim at the reach too (``sir_reach_quantile``), and for them water
+    #: already searched (PROB below 0.02) carries no signal excess, so it never ranks at
+    #: the aim above far water another vessel claims. False: a fleet's vessels aim at 0 dB
+    #: (docs/notes-search.md sections 37 and 42)
+    fleet_reach_aim: bool = True
     #: with ``map+rules``: each new dynamic long-term goal (VI.C.1) is offered to the other
     #: vessels with the fresh rules, and they LEARN it into their long-term rows
     share_goals: bool = False

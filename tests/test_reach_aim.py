@@ -187,12 +187,21 @@ def test_the_edge_instinct_is_left_out_where_instinct4_aims_at_the_reach():
     far = _scenario(6000.0)
     org = make_org(far, World(far, table=_table(OFFSETS - 10.0)), "v0")
     assert org.space.sir_reach == 0.0 and _instinct_labels(org) == ["instinct4", "edge"]
-    # a fleet's vessels keep 0 dB and the edge instinct, whatever their sonar
+    # a fleet's vessels aim at the reach too (org.fleet_reach_aim) and learn no edge
+    # instinct; without the option they keep 0 dB and the edge instinct, whatever their sonar
     fleet = _scenario(3000.0, fleet=2)
     w = World(fleet, table=_table())
+    assert OrgSpec().fleet_reach_aim is True
     for vid in ("v0", "v1"):
-        assert se_at_reach(w, vid) == pytest.approx(17.0) and sir_reach_for(fleet, w, vid) == 0.0
+        assert se_at_reach(w, vid) == pytest.approx(17.0) and sir_reach_for(fleet, w, vid) == pytest.approx(17.0)
         org = make_org(fleet, w, vid)
+        assert org.space.sir_reach == pytest.approx(17.0) and _instinct_labels(org) == ["instinct4"]
+    off = Scenario.model_validate({**fleet.model_dump(mode="json"),
+                                   "org": {**fleet.org.model_dump(mode="json"), "fleet_reach_aim": False}})
+    w = World(off, table=_table())
+    for vid in ("v0", "v1"):
+        assert sir_reach_for(off, w, vid) == 0.0
+        org = make_org(off, w, vid)
         assert org.space.sir_reach == 0.0 and _instinct_labels(org) == ["instinct4", "edge"]
         assert parse_rule("instinct4", org.space, origin="instinct").condition.get(P.SIR) == 0.0
     # a fraction of a dB above 0 is an aim at the reach too
@@ -205,3 +214,85 @@ def test_the_edge_instinct_is_left_out_where_instinct4_aims_at_the_reach():
                                     "org": {"instincts": ["instinct3", "edge"]}})
     org = make_org(seed, World(seed, table=_table()), "v0")
     assert _instinct_labels(org) == ["instinct3", "edge"]
+
+
+def _fleet_org_scenario(**org):
+    """Two vessels 2 km apart on the 3 km test table; instinct 4 alone, no goals, no
+    claims, separation or columns, PROB the sensed P_ND itself."""
+    base = _scenario(3000.0, fleet=2)
+    return Scenario.model_validate({**base.model_dump(mode="json"), "org": {
+        "instincts": ["instinct4"], "longterm_rules": [], "dynamic_lt_goals": False, "relative_prob": False,
+        "claim_nearer": 1.0, "separation": False, "attend_columns": False, "claimed_goal": False, **org}})
+
+
+def test_searched_water_carries_no_signal_excess_for_a_fleet_aiming_at_the_reach():
+    """A fleet's vessel aims at the reach, 17 dB. Every cell whose SE lies within 40 dB of
+    the aim is searched (P_ND 0.001), the rest (SE below -23 dB, far off) holds 0.5. Eq. 2's
+    membership, by hand: exp(-5 (prob - 1)^2) exp(-20 ((sir - aim) / r)^2), r = max(hi - aim,
+    aim - lo). With the SE as it is, the searched cells at the aim score exp(-5 x 0.998)
+    = 0.0068 and the far water at most 0.287 x exp(-20 (40 / r)^2), less: the winners would
+    be searched water. Searched water's SIR 60 dB lower (PROB below 0.02) puts it 60 dB off
+    the aim, and the winners are the far water's cells nearest the aim."""
+    from org_agent.sensing import SEARCHED_SIR_DROP_DB, SensedBatch
+
+    sc = _fleet_org_scenario()
+    w = World(sc, table=_table())
+    org = make_org(sc, w, "v0")
+    aim = org.space.sir_reach
+    assert aim == pytest.approx(17.0) and org._searched_sir
+    stim0 = w.sense("v0")
+    searched = np.abs(stim0.se - aim) < 40.0
+    assert 0 < np.count_nonzero(searched) < stim0.n - sc.org.num_objects
+    w.p_global[stim0.idx[searched]] = 0.001
+    w.p_global[stim0.idx[~searched]] = 0.5
+    stim = w.sense("v0")
+    assert np.array_equal(stim.idx, stim0.idx)
+    c = PropertySpace.cols(P.SIR)
+    lo, hi = float(org.space.lo[c][0]), float(org.space.hi[c][0])
+    r = max(abs(hi - aim), abs(lo - aim))
+
+    def m(sir):
+        return np.exp(-5.0 * (stim.prob - 1.0) ** 2) * np.exp(-20.0 * ((sir - aim) / r) ** 2)
+
+    n = sc.org.num_objects
+    plain = m(stim.se)
+    assert np.all(searched[np.argsort(plain)[-n:]])  # without the drop: searched water wins
+    sir = np.where(stim.prob < 0.02, stim.se - 60.0, stim.se)
+    want = m(sir)
+    kth = np.sort(want)[-n]
+    d = org.decide(stim)
+    won = np.isin(stim.idx, d.winners)
+    assert d.winners.size == n and not np.any(won & searched)
+    assert np.all(want[won] >= kth - 1e-12)
+    # the sensed SIR itself, column by column, row by row and as one batch
+    b = SensedBatch(stim, 1.0, searched_sir=True)
+    col = int(PropertySpace.start[P.SIR])
+    assert SEARCHED_SIR_DROP_DB == 60.0
+    assert np.array_equal(b.source(col), sir)
+    assert np.array_equal(b.batch().values[:, col], sir)
+    i, j = int(np.flatnonzero(searched)[0]), int(np.flatnonzero(~searched)[0])
+    assert b.row(i).get(P.SIR) == stim.se[i] - 60.0 and b.row(j).get(P.SIR) == stim.se[j]
+    assert np.array_equal(SensedBatch(stim, 1.0).source(col), stim.se)  # off: the SE as sensed
+
+
+def test_a_lone_vessel_and_a_fleet_aiming_at_0_db_sense_the_se_as_it_is():
+    """The drop is a fleet's with the aim at the reach: not a vessel alone (its reach aim
+    is section 37's, unchanged), nor a fleet whose sonar keeps 0 dB or without the option."""
+    lone = _scenario(3000.0)
+    assert not make_org(lone, World(lone, table=_table()), "v0")._searched_sir
+    low = _fleet_org_scenario()
+    assert not make_org(low, World(low, table=_table(OFFSETS - 40.0)), "v0")._searched_sir
+    off = _fleet_org_scenario(fleet_reach_aim=False)
+    assert not make_org(off, World(off, table=_table()), "v0")._searched_sir
+
+
+def test_every_paper_scenario_pins_the_fleets_0_db_aim():
+    """The paper-fig scenarios are the seed's ORG: a fleet made of one (paper-fig13 x 3,
+    whose 3 km sonar would aim at +6.3 dB) keeps 0 dB; the suite sets the shipped value."""
+    from world.scenarios import list_scenarios, load_scenario
+
+    papers = [n for n in list_scenarios() if n.startswith("paper-fig")]
+    assert len(papers) == 14
+    for name in papers:
+        assert load_scenario(name).org.fleet_reach_aim is False, name
+    assert load_scenario("harbour-x3").org.fleet_reach_aim is True

@@ -40,7 +40,10 @@ inside the reach and water searched once is worth coming back to. The line is
 Outputs in OUT (default ``bench-suite``): ``suite.json`` (printed by ``--json``),
 ``suite.txt`` (the tables as printed), ``suite.png`` (t90 and mean time to detection of
 every planner relative to the lawnmower, per case) and ``curves.json`` (mean P_ND and
-POS by iteration of every run, for plots).
+POS by iteration of every run, for plots). Each run's record also holds its ``effort``,
+where its vessel time went up to t90 (:mod:`services.runs.effort`: the shares sweeping,
+with unswept water in reach, at the fringe, in transit, over the whole and over the last
+third), and each case its ``sweeping_share``, the median shares sweeping per planner.
 
 Moved starts (``starts = N`` in the file or a case, or ``--starts N``, 1-5). One run of a
 case is a single sample of a chaotic system: moving a start by a metre can move t90 by
