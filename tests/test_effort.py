@@ -74,8 +74,14 @@ def test_bad_inputs_are_named():
         sweep_effort(col_p, _strip(4), {"v0": np.zeros((2, 2))}, 1000.0, 5)
     with pytest.raises(ValueError, match="until 0"):
         sweep_effort(col_p, _strip(4), {"v0": np.zeros((2, 2))}, 1000.0, 0)
-    with pytest.raises(ValueError, match="vessel 'v0' has 1 positions, needs 2"):
+    with pytest.raises(ValueError, match="until 3 is not an iteration in 1..2"):  # 3 maps: iterations 0-2
+        sweep_effort(col_p, _strip(4), {"v0": np.zeros((3, 2))}, 1000.0, 3)
+    with pytest.raises(ValueError, match=r"vessel 'v0' has positions of shape \(1, 2\), needs \(2, 2\) at least"):
         sweep_effort(col_p, _strip(4), {"v0": np.zeros((1, 2))}, 1000.0, 2)
+    with pytest.raises(ValueError, match=r"shape \(2, 3\)"):
+        sweep_effort(col_p, _strip(4), {"v0": np.zeros((2, 3))}, 1000.0, 2)
+    with pytest.raises(ValueError, match=r"shape \(2,\)"):
+        sweep_effort(col_p, _strip(4), {"v0": np.zeros(2)}, 1000.0, 2)
     with pytest.raises(ValueError, match="column centres for 4 columns"):
         sweep_effort(col_p, _strip(3), {"v0": np.zeros((2, 2))}, 1000.0, 2)
 
@@ -139,3 +145,26 @@ def test_the_water_around_a_vessel_is_what_was_unswept_before_the_iteration():
     assert list(e["series"]["a"]) == [2] and list(e["series"]["b"]) == [0]
     far = sweep_effort(np.array([p0, p1]), _strip(6), {"a": [[499.0, 500.0]], "b": [[3500.0, 500.0]]}, 1000.0, 1)
     assert list(far["series"]["a"]) == [3]  # 3.001 km: transit
+
+
+def test_the_thirds_of_six_iterations_and_no_vessel():
+    """Six iterations: thirds 0-2, 2-4, 4-6. One vessel on column 0 of a 1 km strip of
+    eight, T_physical 1 km: it sweeps columns 0-1 at iteration 1 and, moved to x 4.5 km,
+    columns 3-5 at iteration 3, then nothing (columns 2, 6 and 7 still hold water, 2 km
+    and more off). Swept columns by iteration 0, 2, 2, 5, 5, 5, 5, so 2 / 2, 3 / 2 and
+    0 / 2 columns per vessel-iteration in the thirds. With no vessel every share is 0."""
+    p = np.full((7, 8), 0.5)
+    p[1:, [0, 1]] = 0.0
+    p[3:, [3, 4, 5]] = 0.0
+    track = np.array([[500.0, 500.0], [500.0, 500.0], [4500.0, 500.0], [4500.0, 500.0], [4500.0, 500.0],
+                      [4500.0, 500.0]])
+    e = sweep_effort(p, _strip(8), {"v0": track}, 1000.0, 6)
+    assert e["thirds"] == [0, 2, 4, 6]
+    assert e["swept_per_vessel_iteration"] == [1.0, 1.5, 0.0]
+    # 1: columns 0, 1 swept (sweeping); 2: at x 0.5 km column 2 (2 km) unswept: fringe;
+    # 3: at x 4.5 km columns 3-5 swept (sweeping); 4-6: columns 2 and 6 lie 2 km off: fringe
+    assert list(e["series"]["v0"]) == [0, 2, 0, 2, 2, 2]
+    assert e["share_by_third"][1] == {"sweeping": 0.5, "in reach": 0.0, "fringe": 0.5, "transit": 0.0}
+    none = sweep_effort(p, _strip(8), {}, 1000.0, 6)
+    assert none["share"] == {n: 0.0 for n in EFFORT_CLASSES}
+    assert none["share_by_third"] == [{n: 0.0 for n in EFFORT_CLASSES}] * 3

@@ -296,3 +296,15 @@ def test_every_paper_scenario_pins_the_fleets_0_db_aim():
     for name in papers:
         assert load_scenario(name).org.fleet_reach_aim is False, name
     assert load_scenario("harbour-x3").org.fleet_reach_aim is True
+
+
+def test_the_searched_threshold_is_strict():
+    """PROB below 0.02 is searched water (SE - 60 dB); at 0.02 and above the SE stays."""
+    from types import SimpleNamespace
+
+    from org_agent.sensing import _sir
+
+    stim = SimpleNamespace(se=np.array([5.0, 5.0, 5.0, -3.0]))
+    prob = np.array([0.0199, 0.02, 0.5, 0.0])
+    assert list(_sir(stim, prob, True)) == [-55.0, 5.0, 5.0, -63.0]
+    assert list(_sir(stim, prob, False)) == [5.0, 5.0, 5.0, -3.0]

@@ -95,8 +95,9 @@ def sweep_effort(col_p, col_xy, tracks, reach_m: float, until: int, swept_below:
     classes, series = {}, {}
     for vid, xy in tracks.items():
         xy = np.asarray(xy, dtype=float)
-        if xy.shape[0] < u or xy.ndim != 2 or xy.shape[1] != 2:
-            raise ValueError(f"sweep_effort: vessel {vid!r} has {xy.shape[0]} positions, needs {u}")
+        if xy.ndim != 2 or xy.shape[0] < u or xy.shape[1] != 2:
+            raise ValueError(f"sweep_effort: vessel {vid!r} has positions of shape {xy.shape}, needs ({u}, 2) "
+                             "at least")
         d = np.hypot(xy[:u, None, 0] - col_xy[None, :, 0], xy[:u, None, 1] - col_xy[None, :, 1])  # (u, C)
         in_reach = d <= reach_m
         sweeping = np.any(new & in_reach, axis=1)
