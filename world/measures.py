@@ -108,14 +108,15 @@ def sweep_effort(col_p, col_xy, tracks, reach_m: float, until: int, swept_below:
         series[vid] = cls
     n = sum(sum(c.values()) for c in classes.values())
     share = {name: (sum(c[name] for c in classes.values()) / n if n else 0.0) for name in EFFORT_CLASSES}
-    k = max(len(tracks), 1)
+    n_vessels = max(len(tracks), 1)
     n_swept = np.count_nonzero(swept, axis=1)
     bounds = [0, u // 3, (2 * u) // 3, u]
-    rates = [float(n_swept[b] - n_swept[a]) / ((b - a) * k) if b > a else None for a, b in zip(bounds[:-1], bounds[1:])]
+    rates = [float(n_swept[b] - n_swept[a]) / ((b - a) * n_vessels) if b > a else None
+             for a, b in zip(bounds[:-1], bounds[1:])]
     by_third = []
     for a, b in zip(bounds[:-1], bounds[1:]):  # iterations a+1..b are series rows a..b-1
-        m = sum(b - a for _ in series)
-        by_third.append({name: (sum(int(np.count_nonzero(c[a:b] == k)) for c in series.values()) / m if m else 0.0)
-                         for k, name in enumerate(EFFORT_CLASSES)})
+        m = (b - a) * len(series)
+        by_third.append({name: (sum(int(np.count_nonzero(c[a:b] == j)) for c in series.values()) / m if m else 0.0)
+                         for j, name in enumerate(EFFORT_CLASSES)})
     return {"until": u, "classes": classes, "share": share, "swept_per_vessel_iteration": rates,
             "thirds": bounds, "share_by_third": by_third, "series": series}
