@@ -125,12 +125,15 @@ def test_a_stimuli_message_with_velocities_that_do_not_match_the_vessels_is_refu
 
 def _patch_world(share: float, sharing: str, attend_columns: bool = True):
     """A patch of high P_ND 2.5 km from v0 and 5.5 km from v1 (x = 14 km splits their
-    Voronoi cells), a prior of 0.2 elsewhere; T_physical 3 km."""
+    Voronoi cells), a prior of 0.2 elsewhere; T_physical 3 km; instinct 4 aimed at 0 dB."""
     sc = Scenario.model_validate({
         "name": "patch", "grid": {"size_m": [24000.0, 24000.0, 195.0], "prior": 0.2,
                                   "hotspots": [{"x_m": 15500.0, "y_m": 12500.0, "radius_m": 1500.0, "p": 0.9}]},
         "sensing": {"t_physical_m": 3000.0},
-        "org": {"claim_nearer": share, "claim_ahead_steps": 0, "attend_columns": attend_columns},
+        # instinct 4 at 0 dB (the winners are the rich water, not the cells at the 3 km
+        # reach, where org.fleet_reach_aim would aim a fleet's instinct 4)
+        "org": {"claim_nearer": share, "claim_ahead_steps": 0, "attend_columns": attend_columns,
+                "fleet_reach_aim": False},
         "speculation": {"enabled": False},
         "vessels": [{"id": "v0", "start_m": [18000.0, 12000.0, 0.0], "heading_deg": 90.0},
                     {"id": "v1", "start_m": [10000.0, 12000.0, 0.0], "heading_deg": 90.0}]})
@@ -179,7 +182,7 @@ def _rich_patch(ahead: int = 5, x_m: float = 15500.0, radius_m: float = 1500.0) 
         "name": "patch", "grid": {"size_m": [24000.0, 24000.0, 195.0], "prior": 0.05,
                                   "hotspots": [{"x_m": x_m, "y_m": 12500.0, "radius_m": radius_m, "p": 0.95}]},
         "sensing": {"t_physical_m": 3000.0}, "speculation": {"enabled": False}, "run": {"iterations": 2},
-        "org": {"claim_ahead_steps": ahead, "attend_columns": False},
+        "org": {"claim_ahead_steps": ahead, "attend_columns": False, "fleet_reach_aim": False},  # 0 dB, as above
         "vessels": [{"id": "v0", "start_m": [18000.0, 12000.0, 0.0], "heading_deg": 180.0},
                     {"id": "v1", "start_m": [10000.0, 12000.0, 0.0], "heading_deg": 90.0}]})
 
