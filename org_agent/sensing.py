@@ -144,6 +144,7 @@ def _active_set(rxss: bool, edge: bool) -> np.ndarray:
 
 
 _PROB_COL = int(PropertySpace.start[P.PROB])
+_SIR_COL = int(PropertySpace.start[P.SIR])
 
 
 class SensedBatch:
@@ -288,8 +289,7 @@ class SensedBatch:
         values[cols(P.PROB)] = self._prob_at(i)
         values[cols(P.ITER)] = stim.last_iter[i]
         values[cols(P.DTHETA)] = stim.dtheta[i]
-        values[cols(P.SIR)] = stim.se[i] - (SEARCHED_SIR_DROP_DB if self._searched and self._prob_at(i) < SEARCHED_PROB
-                                           else 0.0)
+        values[cols(P.SIR)] = self.source(_SIR_COL)[i]  # the SE, or searched water's drop (_sir)
         values[cols(P.RXSS)] = self._rx[i]
         if self._area is not None:
             values[cols(P.EDGE)] = edge_distance(stim.pos[i:i + 1], self._area)[0]

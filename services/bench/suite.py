@@ -408,11 +408,10 @@ def _effort(run_dir: Path) -> dict | None:
     classes' shares over the whole of it and over its last third; None for a run folder
     without every iteration's map."""
     from services.runs.effort import run_effort
-    from services.runs.run_folder import VIEW_FILE
 
-    if not (run_dir / VIEW_FILE).exists():
-        return None
     e = run_effort(run_dir)
+    if e is None:
+        return None
     return {"until": e["until"], "share": e["share"], "last_third": e["share_by_third"][-1],
             "swept_per_vessel_iteration": e["swept_per_vessel_iteration"]}
 

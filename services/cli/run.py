@@ -184,6 +184,7 @@ def cmd_run(args) -> int:
 
 
 def cmd_replay(args) -> int:
+    from services.runs.effort import effort_lines, plot_effort, run_effort
     from services.runs.plots import plot_run
 
     run = Path(args.dir)
@@ -194,12 +195,8 @@ def cmd_replay(args) -> int:
         print(p)
     summary = json.loads((run / "summary.json").read_text())
     print_summary(summary, run, False)
-    from services.runs.run_folder import VIEW_FILE
-
-    if (run / VIEW_FILE).exists():  # where the vessel time went needs every iteration's map
-        from services.runs.effort import effort_lines, plot_effort, run_effort
-
-        e = run_effort(run)
+    e = run_effort(run)  # where the vessel time went: None without every iteration's map
+    if e is not None:
         for line in effort_lines(e):
             print(line)
         print(plot_effort(run, e))

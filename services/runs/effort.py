@@ -40,10 +40,13 @@ def _inputs(run: Path):
     return summary, scenario, col_p, col_xy, tracks
 
 
-def run_effort(run_dir) -> dict:
+def run_effort(run_dir) -> dict | None:
     """:func:`world.measures.sweep_effort` of a run folder, up to its t90 (or its last
-    iteration); a vessel's iterations without a position (gone) count as transit."""
+    iteration); a vessel's iterations without a position (gone) count as transit. None
+    for a folder without every iteration's map (view.npz)."""
     run = Path(run_dir)
+    if not (run / VIEW_FILE).exists():
+        return None
     summary, scenario, col_p, col_xy, tracks = _inputs(run)
     T = col_p.shape[0] - 1
     until = summary.get("t90") or T
@@ -80,6 +83,8 @@ def plot_effort(run_dir, e: dict | None = None) -> Path:
 
     run = Path(run_dir)
     e = e or run_effort(run)
+    if e is None:
+        raise FileNotFoundError(f"{run / VIEW_FILE}: the effort needs every iteration's map")
     summary = json.loads((run / "summary.json").read_text())
     u = e["until"]
     rows = [e["series"][vid] for vid in summary["vessels"]]
