@@ -1,5 +1,7 @@
 """HEDAC (planners/hedac.py): the Neumann Helmholtz solve against worked-out cases, the
-gradient's geometry, the heading toward a lone hot spot, and vessels that push apart."""
+gradient's geometry, the heading toward a lone hot spot, and vessels that push apart; the
+source, the footprint smoothing, the length cap, the predicted pings and the inertia
+correction by hand (the survivors of docs/notes-mutation.md "Stop 43")."""
 
 import json
 import math
@@ -10,6 +12,7 @@ import pytest
 from planners import HedacPlanner, make_planner
 from planners.hedac import Potential, dct_basis, solve_potential
 from schemas.scenario import Scenario
+from world.physics import Move, filter_move
 from world.world import World
 
 
@@ -133,3 +136,131 @@ def test_hedac_sweeps_a_small_area(tmp_path):
     assert p["length_m"] == pytest.approx(0.7 * p["sweep_width_m"])
     on_disk = json.loads((tmp_path / "h" / "summary.json").read_text())
     assert on_disk["planner_params"]["length_m"] == p["length_m"]
+
+
+def _bayes(p, pd, pfa):
+    """No-detection update written out: p (1 - Pd) / (p (1 - Pd) + (1 - pfa)(1 - p))."""
+    return p * (1 - pd) / (p * (1 - pd) + (1 - pfa) * (1 - p))
+
+
+def _rect_world(vessels, size=(12000.0, 8000.0), **kw):
+    sc = Scenario.model_validate({
+        "name": "hedac-rect", "grid": {"size_m": [size[0], size[1], 195.0], "prior": 0.3},
+        "sensing": {"t_physical_m": 3000.0, "t_virtual_m": 16000.0},
+        "speculation": {"enabled": False}, "run": {"iterations": 10}, "vessels": vessels})
+    return World(sc, **kw)
+
+
+def test_the_source_is_the_column_mean_squared_and_normalised_to_mean_one():
+    w = _rect_world([{"id": "v0", "start_m": [1000.0, 1000.0, 0.0]}])
+    g = w.grid
+    nx, ny, nz = g.shape
+    col = np.arange(nx * ny, dtype=float).reshape(nx, ny) / (nx * ny)  # 0 .. < 1
+    col[0, 0] = -1e-3  # a rounding below 0 is no water to find
+    p_map = np.repeat(col[:, :, None], nz, axis=2).ravel()
+    want = np.clip(col, 0, None) ** 2
+    assert HedacPlanner().source(w, p_map) == pytest.approx(want / want.mean())
+    assert HedacPlanner(exponent=3.0).source(w, p_map) == pytest.approx(want ** 1.5 / (want ** 1.5).mean())
+    # nothing left anywhere: a zero source, not 0 / 0
+    assert (HedacPlanner().source(w, np.zeros(g.n)) == 0).all()
+
+
+def test_the_footprint_smoothing_and_the_length_by_hand():
+    w = _rect_world([{"id": "v0", "start_m": [1000.0, 1000.0, 0.0]}])
+    g = w.grid
+    hp = HedacPlanner()
+    hp.reset(w)
+    W = hp.sweep_width_m
+    assert W > 0
+    sigma = 0.5 * W / 2.0  # footprint_factor x W / 2
+    assert hp.footprint_m == pytest.approx(sigma)
+    assert hp.length_m == pytest.approx(0.7 * W)
+    # a Gaussian of sigma in the cosine basis: mode (k, l) scaled by exp(-sigma^2 |w|^2 / 2),
+    # w = (pi k / Lx, pi l / Ly)
+    for k, l in [(1, 0), (0, 2), (3, 1)]:
+        wk, wl = math.pi * k / (g.nx * g.cell_x), math.pi * l / (g.ny * g.cell_y)
+        assert hp._smooth[k, l] == pytest.approx(math.exp(-0.5 * sigma ** 2 * (wk ** 2 + wl ** 2)))
+    assert hp._smooth[0, 0] == 1.0
+    # the smoothed potential is the plain one, mode by mode
+    p_map = np.linspace(0.1, 0.9, g.n)
+    plain = HedacPlanner(footprint_factor=0.0)
+    plain.reset(w)
+    assert plain._smooth is None
+    assert hp.potential(w, p_map).coeffs == pytest.approx(plain.potential(w, p_map).coeffs * hp._smooth)
+    # a length longer than the area is capped at its diagonal (12 x 8 km: 14.42 km)
+    far = HedacPlanner(length_factor=100.0)
+    far.reset(w)
+    assert far.length_m == pytest.approx(math.hypot(12000.0, 8000.0))
+    assert far.beta == pytest.approx(1.0 / math.hypot(12000.0, 8000.0) ** 2)
+
+
+def test_the_predicted_ping_of_the_vessel_before_is_the_bayes_update():
+    starts = [{"id": "v0", "start_m": [8000.0, 3000.0, 0.0], "heading_deg": 90.0},
+              {"id": "v1", "start_m": [8600.0, 3000.0, 0.0], "heading_deg": 90.0}]
+    w = _world(starts, size=16000.0, prior=0.7, t_phys=6000.0)
+    hp = HedacPlanner()
+    hp.reset(w)
+    moves = hp.moves(w)
+    # v1 steers by the map v0's next ping leaves, the update written out by hand
+    st0 = filter_move(w.vessels["v0"], moves["v0"], w.step_m, w.inertia, w.grid.size, w.table.sonar_depths)
+    idx, pd = w.ping_pd(st0)
+    assert idx.size
+    scratch = w.p_global.copy()
+    scratch[idx] = _bayes(scratch[idx], pd, w.pfa)
+    x, y = w.vessels["v1"].position[:2]
+    want = hp.potential(w, scratch).gradient(x, y)
+    assert hp.last["v1"]["gradient"] == pytest.approx(want, rel=1e-9)
+    assert moves["v1"].velocity is not None and moves["v0"].velocity is not None
+    # without a shared map a vessel cannot know where the other will ping: each steers by
+    # its own view, and v1 holds its heading on the flat field as v0 does
+    w = _world(starts, size=16000.0, prior=0.7, t_phys=6000.0)
+    w_none = World(w.scenario, w.table, sharing="none")
+    hp.reset(w_none)
+    hp.moves(w_none)
+    assert hp.last["v0"]["heading_deg"] == pytest.approx(90.0, abs=1e-6)
+    assert hp.last["v1"]["heading_deg"] == pytest.approx(90.0, abs=1e-6)
+
+
+def test_own_ping_steers_by_the_map_its_next_ping_leaves():
+    hot = {"x_m": 26500.0, "y_m": 26500.0, "radius_m": 1500.0, "p": 0.95}
+    w = _world([{"id": "v0", "start_m": [12500.0, 22500.0, 0.0], "heading_deg": 0.0}], hot=hot)
+    hp = HedacPlanner(own_ping=True)
+    hp.reset(w)
+    hp.moves(w)
+    st = w.vessels["v0"]
+    ahead = filter_move(st, Move(st.velocity[:2], st.sonar_depth_m), w.step_m, w.inertia, w.grid.size,
+                        w.table.sonar_depths)
+    idx, pd = w.ping_pd(ahead)
+    assert idx.size
+    p = w.p_global.copy()
+    p[idx] = _bayes(p[idx], pd, w.pfa)
+    want = hp.potential(w, p).gradient(st.position[0], st.position[1])
+    assert hp.last["v0"]["gradient"] == pytest.approx(want, rel=1e-9)
+    plain = HedacPlanner()
+    plain.reset(w)
+    plain.moves(w)
+    assert not np.allclose(plain.last["v0"]["gradient"], want, rtol=1e-6)
+
+
+def test_the_request_is_corrected_for_the_inertia():
+    # heading east, the hot spot 15.9 deg to the north of east: one step can turn that far
+    # (inertia 0.6: the reachable headings span more than 16 deg), so with the correction the
+    # filtered heading is the gradient's; without it the vessel turns by only
+    # atan(0.4 sin h / (0.4 cos h + 0.6)), about 6.4 deg
+    hot = {"x_m": 26500.0, "y_m": 26500.0, "radius_m": 1500.0, "p": 0.95}
+    vessels = [{"id": "v0", "start_m": [12500.0, 22500.0, 0.0], "heading_deg": 0.0}]
+    w = _world(vessels, hot=hot)
+    assert w.inertia == pytest.approx(0.6)
+    hp = HedacPlanner()
+    hp.reset(w)
+    st = w.step(hp.moves(w))["v0"]
+    h = hp.last["v0"]["heading_deg"]
+    assert 10.0 < h < 20.0
+    assert st.heading_deg == pytest.approx(h, abs=1e-6)
+    w = _world(vessels, hot=hot)
+    raw = HedacPlanner(compensate_inertia=False)
+    raw.reset(w)
+    st = w.step(raw.moves(w))["v0"]
+    hr = math.radians(raw.last["v0"]["heading_deg"])
+    assert st.heading_deg == pytest.approx(math.degrees(math.atan2(0.4 * math.sin(hr), 0.4 * math.cos(hr) + 0.6)),
+                                           abs=1e-6)

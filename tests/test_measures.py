@@ -183,3 +183,19 @@ def test_monte_carlo_reproduces_pos_and_the_posterior(tmp_path):
         se = np.sqrt((p_rep[sel] * (1 - p_rep[sel])).sum())
         got = holding[sel].sum()
         assert abs(got - expect) < 3 * se, (lo, hi, got, expect, se)
+
+
+def test_pos_of_a_world_with_nothing_to_find_is_zero():
+    # no prior mass: nothing is there to be detected, so no detection probability (and
+    # no 0 / 0)
+    assert pos([0.0, 0.0], [0.3, 1.0]) == 0.0
+    assert pos(np.zeros(3), np.zeros(3)) == 0.0
+
+
+def test_posterior_from_miss_by_hand():
+    # P_ND = p m / (p m + (1 - p)(1 - pfa)^n): a cell of prior 0.5 missed with 0.5 after
+    # two pings at pfa 0.1 is 0.25 / (0.25 + 0.5 * 0.81) = 0.25 / 0.655; a certain target
+    # (prior 1) surely detected (miss 0) leaves 0 / 0, which the closed form reads as 0
+    got = posterior_from_miss([0.5, 1.0, 0.2], [0.5, 0.0, 1.0], [2, 1, 0], pfa=0.1)
+    assert got == pytest.approx([0.25 / 0.655, 0.0, 0.2])
+    assert np.isfinite(got).all()
