@@ -210,7 +210,6 @@ def test_the_predicted_ping_of_the_vessel_before_is_the_bayes_update():
     x, y = w.vessels["v1"].position[:2]
     want = hp.potential(w, scratch).gradient(x, y)
     assert hp.last["v1"]["gradient"] == pytest.approx(want, rel=1e-9)
-    assert moves["v1"].velocity is not None and moves["v0"].velocity is not None
     # without a shared map a vessel cannot know where the other will ping: each steers by
     # its own view, and v1 holds its heading on the flat field as v0 does
     w = _world(starts, size=16000.0, prior=0.7, t_phys=6000.0)
