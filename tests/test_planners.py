@@ -1,4 +1,6 @@
-"""Lawnmower coverage, greedy optimality, the planner run folder and the bench."""
+"""Lawnmower coverage, greedy optimality, the planner run folder and the bench; the
+lawnmower's lanes, route, strip assignment, orientation, pursuit and inertia correction by
+hand (the survivors of docs/notes-mutation.md "Stop 43")."""
 
 import json
 import math
@@ -207,3 +209,157 @@ def test_cli_run_planner(tmp_path, capsys, planner):
     s = json.loads(capsys.readouterr().out)
     assert s["planner"] == planner and s["agents"] == 2 and s["iterations"] == 5
     assert (tmp_path / planner / "plots" / "paths.png").exists()
+
+
+def test_plan_lanes_by_hand():
+    # 12 x 21 km, three strips of 4 km across x; W 3 km: ceil(4 / 3) = 2 lanes 2 km apart in
+    # each, at lo + 1 km and lo + 3 km, from the first row of cell centres (0.5 km) to the last
+    plan = plan_lanes((12000.0, 21000.0), (1000.0, 1000.0), 3, 3000.0)
+    assert plan == {
+        "along": 1, "strips": [(0.0, 4000.0), (4000.0, 8000.0), (8000.0, 12000.0)],
+        "lanes": [[((c, 500.0), (c, 20500.0)) for c in (lo + 1000.0, lo + 3000.0)] for lo in (0.0, 4000.0, 8000.0)],
+        "spacing": [2000.0] * 3, "width_m": 3000.0}
+    # a square lays its lanes along x unless told; one lane down the middle of a strip
+    # narrower than W (9 km across, W 10 km)
+    sq = plan_lanes((9000.0, 9000.0), (1000.0, 1000.0), 1, 10000.0)
+    assert sq["along"] == 0 and sq["lanes"] == [[((500.0, 4500.0), (8500.0, 4500.0))]]
+    # a sweep width under a metre is still a width: 8 m across at 0.5 m is 16 lanes
+    assert len(plan_lanes((10.0, 8.0), (1.0, 1.0), 1, 0.5)["lanes"][0]) == 16
+    # an area shorter than a cell: the lane is the point at its middle
+    tiny = plan_lanes((600.0, 300.0), (1000.0, 1000.0), 1, 3000.0)
+    assert tiny["lanes"] == [[((300.0, 150.0), (300.0, 150.0))]]
+    with pytest.raises(ValueError, match=r"sweep width above 0, got 0.0 m \(a sonar that detects nothing at "
+                                         r"this depth\)$"):
+        plan_lanes((9000.0, 9000.0), (1000.0, 1000.0), 1, 0.0)
+
+
+def test_the_route_starts_at_the_lane_and_end_nearest_the_start():
+    from planners.lawnmower import _route
+
+    lanes = [((c, 500.0), (c, 20500.0)) for c in (1000.0, 3000.0, 5000.0)]
+
+    def route(x, y):
+        return [tuple(float(v) for v in w) for w in _route(lanes, (x, y))]
+
+    up_down = [(1000.0, 500.0), (1000.0, 20500.0), (3000.0, 20500.0), (3000.0, 500.0), (5000.0, 500.0),
+               (5000.0, 20500.0)]
+    assert route(900.0, 400.0) == up_down
+    # from the far lane's north end: the lanes in reverse, the first one southward
+    assert route(5200.0, 20000.0) == [(5000.0, 20500.0), (5000.0, 500.0), (3000.0, 500.0), (3000.0, 20500.0),
+                                      (1000.0, 20500.0), (1000.0, 500.0)]
+    # from the first lane's north end: the first lane southward
+    assert route(1000.0, 20400.0)[:3] == [(1000.0, 20500.0), (1000.0, 500.0), (3000.0, 500.0)]
+    # equidistant from both outer lanes and from both ends: the first lane, south to north
+    assert route(3000.0, 10500.0) == up_down
+    # each lane's distance is to its nearer end, whichever that is: two lanes 2 km apart,
+    # from (1.5, 0.4) km the first lane's south end is 0.51 km off and the last's 1.50 km
+    two = [((c, 500.0), (c, 20500.0)) for c in (1000.0, 3000.0)]
+    assert [tuple(map(float, w)) for w in _route(two, (1500.0, 400.0))][0] == (1000.0, 500.0)
+    assert [tuple(map(float, w)) for w in _route(two, (2500.0, 400.0))][0] == (3000.0, 500.0)
+
+
+def _lm_world(size, starts):
+    return World(_rect(size[0], size[1], [{"id": v, "start_m": [x, y, 0.0], "heading_deg": 90.0}
+                                          for v, (x, y) in starts.items()]))
+
+
+def test_the_lawnmower_assigns_strips_by_start_and_picks_the_square_orientation_by_transit():
+    # 8 x 20 km: lanes along y, strips x 0-4 and 4-8 km; the western start takes the
+    # western strip whatever its id, and sails from its start to its strip's first waypoint
+    w = _lm_world((8000.0, 20000.0), {"v0": (7000.0, 1000.0), "v1": (1000.0, 19000.0)})
+    lm = LawnmowerPlanner(sweep_width_m=4000.0)
+    lm.reset(w)
+    assert lm.strip_of == {"v1": 0, "v0": 1}
+    # one lane per strip (4 km / 4 km), at x = 2 and 6 km, from y 0.5 to 19.5 km
+    assert [tuple(p) for p in lm.routes["v1"]] == [(1000.0, 19000.0), (2000.0, 19500.0), (2000.0, 500.0)]
+    assert [tuple(p) for p in lm.routes["v0"]] == [(7000.0, 1000.0), (6000.0, 500.0), (6000.0, 19500.0)]
+    # a 12 km square, W 3 km, four lanes either way. From (0.5, 6) km the first lane along x
+    # starts 4.5 km off ((0.5, 1.5) km), along y 5.59 km ((1.5, 0.5) km): along x is taken
+    for start, along in (((500.0, 6000.0), 0), ((6000.0, 500.0), 1), ((6000.0, 6000.0), 0)):
+        w = _lm_world((12000.0, 12000.0), {"v0": start})
+        lm = LawnmowerPlanner(sweep_width_m=3000.0)
+        lm.reset(w)
+        assert lm.plan["along"] == along, start  # the centre is a tie: the first (along x)
+    # sides that differ by a cell are not a square: lanes along the longer, whatever the
+    # transit (from (6, 0.5) km along y would be 4.5 km against 5.57)
+    w = _lm_world((12000.0, 11000.0), {"v0": (6000.0, 500.0)})
+    lm = LawnmowerPlanner(sweep_width_m=3000.0)
+    lm.reset(w)
+    assert lm.plan["along"] == 0
+
+
+def test_the_lawnmower_aims_along_its_route_and_sweeps_it_back_when_done():
+    w = _lm_world((12000.0, 9000.0), {"v0": (6000.0, 4000.0)})
+    lm = LawnmowerPlanner(sweep_width_m=3000.0)
+    lm.reset(w)
+    step = 400.0
+    A, B, C = np.array([0.0, 0.0]), np.array([4000.0, 0.0]), np.array([4000.0, 3000.0])
+    # before A's end of the first leg: the aim is 1.5 steps along it from A
+    lm.routes["v0"], lm.leg["v0"] = [A, B, C], 0
+    assert lm._aim("v0", np.array([-100.0, 50.0]), step) == pytest.approx([600.0, 0.0], abs=1e-9)
+    # on the leg: 1.5 steps ahead of the projection
+    assert lm._aim("v0", np.array([1000.0, 30.0]), step) == pytest.approx([1600.0, 0.0], abs=1e-9)
+    # exactly a step short of B the leg holds (its aim is capped at B); closer, the next leg
+    assert lm._aim("v0", np.array([3600.0, 0.0]), step) == pytest.approx([4000.0, 0.0], abs=1e-9)
+    assert lm.leg["v0"] == 0
+    assert lm._aim("v0", np.array([3700.0, 0.0]), step) == pytest.approx([4000.0, 600.0], abs=1e-9)
+    assert lm.leg["v0"] == 1
+    # past B's end of a leg (t >= its length) also moves on
+    lm.routes["v0"], lm.leg["v0"] = [A, B, C], 0
+    assert lm._aim("v0", np.array([4500.0, -2000.0]), step) == pytest.approx([4000.0, 600.0], abs=1e-9)
+    # the last leg done: the pattern is swept back from where the vessel is
+    p = np.array([4000.0, 3100.0])
+    lm.routes["v0"], lm.leg["v0"], lm.passes["v0"] = [A, B, C], 2, 3
+    aim = lm._aim("v0", p, step)
+    assert [tuple(q) for q in lm.routes["v0"]] == [(4000.0, 3100.0), (4000.0, 0.0), (0.0, 0.0)]
+    assert lm.passes["v0"] == 4 and lm.leg["v0"] == 0
+    assert aim == pytest.approx([4000.0, 3100.0 - 600.0], abs=1e-9)
+    # a two-point route is aimed along, not jumped to its end
+    lm.routes["v0"], lm.leg["v0"] = [A, B], 0
+    assert lm._aim("v0", A.copy(), step) == pytest.approx([600.0, 0.0], abs=1e-9)
+
+
+def test_the_lawnmower_request_with_nowhere_to_go_holds_the_heading_and_corrects_for_inertia():
+    w = _lm_world((12000.0, 9000.0), {"v0": (6000.0, 4000.0)})
+    st = w.vessels["v0"]
+    p = np.asarray(st.position[:2], dtype=float)
+    lm = LawnmowerPlanner(sweep_width_m=3000.0)
+    lm.reset(w)
+    lm.routes["v0"], lm.leg["v0"] = [p.copy(), p.copy()], 0  # every waypoint where it is
+    mv = lm.decide("v0", None, w)
+    assert mv.velocity == pytest.approx((0.0, w.step_m), abs=1e-9)  # heading 90: north
+    # an aim at 60 deg (30 deg off the heading, within one step's 41.8): corrected, the
+    # filtered step points at it; not, the request is the bare direction
+    for comp in (True, False):
+        lm = LawnmowerPlanner(sweep_width_m=3000.0, compensate_inertia=comp)
+        lm.reset(w)
+        lm.routes["v0"], lm.leg["v0"] = [p.copy(), p + 3000.0 * np.array([0.5, math.sqrt(0.75)])], 0
+        mv = lm.decide("v0", None, w)
+        r = np.asarray(mv.velocity) / w.step_m
+        if comp:
+            v = (1 - w.inertia) * w.step_m * r + w.inertia * np.asarray(st.velocity[:2])
+            assert math.degrees(math.atan2(v[1], v[0])) == pytest.approx(60.0, abs=1e-6)
+        else:
+            assert r == pytest.approx([0.5, math.sqrt(0.75)], abs=1e-12)
+
+
+def test_inertia_request_with_a_short_step_and_with_full_inertia():
+    # a 2 m step (a = 0.8 m, the discriminant under 1 m^2): the same geometry as 400 m
+    s, w = 2.0, 0.6
+    v_prev = np.array([0.0, s])
+    for ang in (50.0, 90.0, 131.0):
+        u = np.array([math.cos(math.radians(ang)), math.sin(math.radians(ang))])
+        v = (1 - w) * s * inertia_request(u, v_prev, s, w) + w * v_prev
+        assert math.degrees(math.atan2(v[1], v[0])) == pytest.approx(ang, abs=1e-6)
+    # beyond one step's turn from headings off the axes: the reachable direction closest
+    # to the aim, on the aim's side (the brute force above); pairs where the side's sign,
+    # c x u, and its near misses (c0 / u1 - c1 u0, c1 u1 - c1 u0, c0 u1 - c1 / u0) disagree
+    for heading, ang in ((60.0, 5.0), (170.0, 230.0), (30.0, -95.7)):
+        vp = s * np.array([math.cos(math.radians(heading)), math.sin(math.radians(heading))])
+        u = np.array([math.cos(math.radians(ang)), math.sin(math.radians(ang))])
+        v = (1 - w) * s * inertia_request(u, vp, s, w) + w * vp
+        got = math.degrees(math.acos(np.clip(v @ u / np.hypot(*v), -1, 1)))
+        assert got == pytest.approx(_reachable_closest(u, vp, s, w), abs=0.05), (heading, ang)
+    # inertia 1: no request turns the vessel; the aim itself is returned
+    u = np.array([0.6, 0.8])
+    assert inertia_request(u, v_prev, s, 1.0) == pytest.approx(u)
