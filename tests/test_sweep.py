@@ -173,3 +173,77 @@ def test_sonar_depths_with_the_same_se_share_a_class():
     se2[1, 1, 2, 3, 29, 12] += 1e-9  # one value in one corner differs: another sonar
     assert SETable(t.platform_x, t.platform_y, three.sonar_depths, t.azimuths_deg, t.ranges, t.depths, se2,
                    "test").sonar_depth_class.tolist() == [0, 1, 2]
+
+
+def test_the_bound_with_end_caps_by_hand():
+    # a uniform 16 x 12 km area (192 cells of 1 km^2): A90 = ceil(0.9 * 192) = 173 km^2; one
+    # vessel of W = 6 km at a 399.6 m step clears 2.3976 km^2 an iteration: 173 / 2.3976 =
+    # 72.2 -> 73; less one end cap, the disk of radius W / 2 (28.27 km^2): 60.4 -> 61
+    w = World(_scenario(3000.0, size_m=(16000.0, 12000.0, 195.0)), table=_flat_table(200.0))
+    assert w.step_m == pytest.approx(399.6)
+    b = bound_t90(w, 6000.0)
+    rate = 6000.0 * w.step_m
+    assert b == pytest.approx({
+        "sweep_width_m": 6000.0, "t90": 73, "t90_end_caps": 61, "area_90_m2": 173e6, "area_m2": 192e6,
+        "clear_rate_m2_per_iteration": rate})
+    assert math.ceil((173e6 - math.pi * 3000.0 ** 2) / rate) == 61
+    # three vessels: three end caps, three times the rate
+    b3 = bound_t90(w, 6000.0, vessels=3)
+    assert (b3["t90"], b3["t90_end_caps"]) == (math.ceil(173e6 / (3 * rate)),
+                                               math.ceil((173e6 - 3 * math.pi * 3000.0 ** 2) / (3 * rate)))
+    assert (b3["t90"], b3["t90_end_caps"]) == (25, 13)
+    # end caps larger than A90: no iteration needed by that bound, not a negative one
+    # (the one-hot-cell world below: A90 = 1 km^2 against a 28.27 km^2 cap)
+    hot = World(_scenario(3000.0, size_m=(10000.0, 10000.0, 195.0), prior=0.001,
+                          hotspots=[{"x_m": 4500.0, "y_m": 4500.0, "radius_m": 100.0, "p": 0.99}]),
+                table=_flat_table(200.0, 10000.0))
+    assert prior_area_90(hot) == pytest.approx(1e6)
+    assert bound_t90(hot, 6000.0)["t90_end_caps"] == 0
+    # a sonar that sweeps nothing has no bound
+    none = bound_t90(w, 0.0)
+    assert none["t90"] is None and none["t90_end_caps"] is None
+
+
+def _loop_q(pd_fn, x, s, R, phases):
+    """q(x) by its definition, one ping at a time: phase k puts the pings at (i + (k + 1/2) / P) s
+    along the track; those within range R of the target count; q = 1 - prod (1 - Pd)."""
+    out = []
+    for xm in x:
+        qs = []
+        for k in range(phases):
+            miss = 1.0
+            for i in range(-50, 51):
+                a = (i + (k + 0.5) / phases) * s
+                if math.hypot(a, xm) < R:
+                    miss *= 1.0 - min(max(pd_fn(a, xm), 0.0), 1.0)
+            qs.append(1.0 - miss)
+        out.append(sum(qs) / phases)
+    return np.array(out)
+
+
+def test_the_lateral_range_curve_against_its_definition():
+    from world.sweep import lateral_range_curve
+
+    s, R = 400.0, 2300.0
+
+    def pd_fn(a, x):  # a Pd that changes along the track (ahead and astern differ) and is
+        return 0.3 + 0.25 * math.sin(a / 700.0) + 0.1 * math.cos(x / 900.0)  # above 0 and below 1
+
+    def ping_pd(along, lateral):
+        return np.array([[pd_fn(a, x) for x in lateral] for a in along])
+
+    x = np.array([0.0, 650.0, 1700.0, 2250.0, 2400.0])
+    for phases in (1, 3, 8):
+        q = lateral_range_curve(ping_pd, x, s, R, phases)
+        assert q.shape == (5,)
+        assert q == pytest.approx(_loop_q(pd_fn, x, s, R, phases), abs=1e-12)
+    assert lateral_range_curve(ping_pd, x, s, R, 3)[-1] == 0.0  # beyond the reach: no ping
+    # a ping exactly at the reach does not count (range < R): one phase, pings at (i + 1/2) s,
+    # R = 2.5 s: four pings of 0.5 within range at x = 0, not six
+    q = lateral_range_curve(lambda a, lat: np.full((len(a), len(lat)), 0.5), np.array([0.0]), s, 2.5 * s, 1)
+    assert q[0] == pytest.approx(1 - 0.5 ** 4)
+    # a Pd above 1 is capped at 1 (a sure detection), below 0 at 0
+    q = lateral_range_curve(lambda a, lat: np.full((len(a), len(lat)), 1.2), np.array([0.0]), s, R, 2)
+    assert q[0] == 1.0
+    q = lateral_range_curve(lambda a, lat: np.full((len(a), len(lat)), -0.2), np.array([0.0]), s, R, 2)
+    assert q[0] == 0.0
