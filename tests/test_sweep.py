@@ -186,11 +186,9 @@ def test_the_bound_with_end_caps_by_hand():
     assert b == pytest.approx({
         "sweep_width_m": 6000.0, "t90": 73, "t90_end_caps": 61, "area_90_m2": 173e6, "area_m2": 192e6,
         "clear_rate_m2_per_iteration": rate})
-    assert math.ceil((173e6 - math.pi * 3000.0 ** 2) / rate) == 61
-    # three vessels: three end caps, three times the rate
+    # three vessels: three end caps, three times the rate: 173 / 7.19 = 24.1 -> 25, and
+    # (173 - 84.8) / 7.19 = 12.3 -> 13
     b3 = bound_t90(w, 6000.0, vessels=3)
-    assert (b3["t90"], b3["t90_end_caps"]) == (math.ceil(173e6 / (3 * rate)),
-                                               math.ceil((173e6 - 3 * math.pi * 3000.0 ** 2) / (3 * rate)))
     assert (b3["t90"], b3["t90_end_caps"]) == (25, 13)
     # end caps larger than A90: no iteration needed by that bound, not a negative one
     # (the one-hot-cell world below: A90 = 1 km^2 against a 28.27 km^2 cap)
