@@ -363,3 +363,76 @@ def test_inertia_request_with_a_short_step_and_with_full_inertia():
     # inertia 1: no request turns the vessel; the aim itself is returned
     u = np.array([0.6, 0.8])
     assert inertia_request(u, v_prev, s, 1.0) == pytest.approx(u)
+
+
+def test_greedy_ties_go_to_the_smallest_turn_then_the_lower_index():
+    g = GreedyPlanner()  # headings k * 22.5 deg
+    red = np.zeros(16)
+    red[[0, 4, 12]] = 5.0  # 0, 90 and 270 deg equally good
+    assert g.choose(red, 80.0) == 4  # 10 deg to 90, 80 to 0, 170 to 270
+    assert g.choose(red, 350.0) == 0  # 10 deg across north
+    assert g.choose(red, 180.0) == 4  # 90 and 270 both 90 deg off: the lower index
+    # equal turns either way: the lower index, whichever side it lies on
+    two = np.zeros(16)
+    two[[1, 15]] = 1.0  # 22.5 and 337.5 from a heading of 0
+    assert g.choose(two, 0.0) == 1
+    two = np.zeros(16)
+    two[[3, 5]] = 1.0  # 67.5 and 112.5 from a heading of 90
+    assert g.choose(two, 90.0) == 3
+    two = np.zeros(16)
+    two[[0, 15]] = 1.0  # 0 and 337.5 from 348.75: 11.25 deg each
+    assert g.choose(two, 348.75) == 0
+    # turns that differ by less than a degree still rank: 11.1 deg to 22.5 beats 11.4 to 0
+    two = np.zeros(16)
+    two[[0, 1]] = 1.0
+    assert g.choose(two, 11.4) == 1
+    # the tie band is 1e-9 of the best reduction (at least 1e-9): within it the smaller turn
+    # wins, outside it the larger reduction
+    red = np.zeros(16)
+    red[0], red[1] = 1000.0, 1000.0 - 1e-7  # within 1e-6
+    assert g.choose(red, 22.5) == 1
+    red[0], red[1] = 0.5, 0.5 - 1.5e-9  # outside 1e-9
+    assert g.choose(red, 22.5) == 0
+    red[0], red[1] = 1.0, 1.0 - 1e-9  # on the band's edge: tied
+    assert g.choose(red, 22.5) == 1
+
+
+def test_greedy_ping_prediction_of_one_cell_and_of_none():
+    from planners.greedy import ping_prediction
+    from world.physics import VesselState
+
+    sc = _rect(4000.0, 4000.0, [{"id": "v0", "start_m": [1500.0, 1500.0, 0.0], "heading_deg": 0.0}],
+               t_phys=600.0, prior=0.4, depths_m=[30.0])
+    w = World(sc)
+    st = w.vessels["v0"]
+    # at a cell centre with a 600 m reach: the one cell below (the next centres are 1 km off)
+    red, idx, new = ping_prediction(w, st, w.p_global)
+    i2, pd = w.ping_pd(st)
+    assert idx.size == 1 and i2.size == 1 and 0.0 < pd[0] < 1.0
+    p, q = 0.4, float(pd[0])
+    post = p * (1 - q) / (p * (1 - q) + (1 - w.pfa) * (1 - p))
+    assert new == pytest.approx([post]) and red == pytest.approx(p - post)
+    # at a cell corner every centre is 707 m off: no cell, no reduction
+    corner = VesselState((2000.0, 2000.0, 0.0), st.velocity, st.heading_deg, st.sonar_depth_m, 0)
+    red, idx, new = ping_prediction(w, corner, w.p_global)
+    assert red == 0.0 and idx.size == 0 and new.size == 0
+
+
+def test_greedy_without_a_shared_map_predicts_on_each_vessels_own():
+    vessels = [{"id": "v0", "start_m": [5000.0, 5000.0, 0.0], "heading_deg": 0.0},
+               {"id": "v1", "start_m": [6000.0, 5500.0, 0.0], "heading_deg": 90.0}]
+    w = World(_rect(12000.0, 12000.0, vessels), sharing="none")
+    g = GreedyPlanner()
+    g.reset(w)
+    moves = g.moves(w)
+    own, _ = g.evaluate("v1", w)  # v1's own map: v0's next ping is not on it
+    np.testing.assert_allclose(g.last["v1"]["reductions"], own, rtol=1e-12)
+    for v in ("v0", "v1"):  # each asks for a full step along its chosen heading
+        h = math.radians(g.last[v]["heading_deg"])
+        assert moves[v].velocity == pytest.approx((w.step_m * math.cos(h), w.step_m * math.sin(h)))
+    # with a shared map v1 would predict on the map v0's ping leaves, which differs
+    shared = World(_rect(12000.0, 12000.0, vessels))
+    g2 = GreedyPlanner()
+    g2.reset(shared)
+    g2.moves(shared)
+    assert not np.allclose(g2.last["v1"]["reductions"], own, rtol=1e-9)
