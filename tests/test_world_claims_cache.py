@@ -229,3 +229,22 @@ def test_a_world_built_without_reset_then_restored_is_the_reset_one_restored():
         sa, sb = a.sense(vid.id), b.sense(vid.id)
         assert sa.prob.tobytes() == sb.prob.tobytes() and sa.se.tobytes() == sb.se.tobytes()
     assert a.p_global.tobytes() == b.p_global.tobytes()
+
+
+def test_a_vessel_whose_pings_reach_a_cell_twice_takes_both_out_of_its_claims():
+    # pfa 0: a ping of Pd q multiplies a cell's odds by 1 - q. Vessel a's pings of two steps
+    # reach cell 5 twice (Pd 0.5 each), b's reach cells 3 and 5 (0.2, 0.4); P_ND 0.5 (odds 1)
+    fp = FleetPings(["a", "b"], [(np.array([5, 5]), np.array([0.5, 0.5])),
+                                 (np.array([3, 5]), np.array([0.2, 0.4]))], 0.0)
+    idx, p = np.array([3, 5]), np.array([0.5, 0.5])
+    # b senses a's two pings of cell 5: odds 0.25, P' = 0.2; cell 3 only its own: 0.5
+    assert fp.claimed("b", idx, p) == pytest.approx([0.5, 0.2], abs=1e-12)
+    # a senses b's: cell 3 odds 0.8 (P' 0.8 / 1.8), cell 5 odds 0.6 (0.6 / 1.6), its own two
+    # pings of cell 5 both taken out
+    assert fp.claimed("a", idx, p) == pytest.approx([0.8 / 1.8, 0.6 / 1.6], abs=1e-12)
+    # the same with the repeat after another cell: a reaches 1, 3, 3 (0.1, 0.5, 0.5), b reaches 3
+    fp = FleetPings(["a", "b"], [(np.array([1, 3, 3]), np.array([0.1, 0.5, 0.5])),
+                                 (np.array([3]), np.array([0.4]))], 0.0)
+    idx = np.array([1, 3])
+    assert fp.claimed("a", idx, p) == pytest.approx([0.5, 0.6 / 1.6], abs=1e-12)
+    assert fp.claimed("b", idx, p) == pytest.approx([0.9 / 1.9, 0.2], abs=1e-12)
