@@ -73,28 +73,40 @@ def test_a_symmetric_field_has_a_mirrored_gradient():
     assert np.abs(pot.gradient(L / 2, 3000.0)[0]) < 1e-12 * np.abs(pot.gradient(L / 2, 3000.0)).max() + 1e-18
 
 
-def _world(vessels, size=40000.0, hot=None, prior=0.05, t_phys=3000.0):
+#: one hot spot in the 40 km square of _world
+HOT = {"x_m": 26500.0, "y_m": 26500.0, "radius_m": 1500.0, "p": 0.95}
+
+
+def _world(vessels, size=40000.0, hot=None, prior=0.05, t_phys=3000.0, sharing="map"):
+    """A World of ``size`` (a square's side, or (x, y)) m; ``hot`` one hot spot."""
+    sx, sy = (size, size) if np.isscalar(size) else size
     sc = Scenario.model_validate({
-        "name": "hedac", "grid": {"size_m": [size, size, 195.0], "prior": prior,
+        "name": "hedac", "grid": {"size_m": [sx, sy, 195.0], "prior": prior,
                                   "hotspots": [hot] if hot else []},
         "sensing": {"t_physical_m": t_phys, "t_virtual_m": 16000.0},
         "speculation": {"enabled": False}, "run": {"iterations": 10}, "vessels": vessels})
-    return World(sc)
+    return World(sc, sharing=sharing)
+
+
+def _leaving_together(sharing="map"):
+    """Two vessels 600 m apart heading north on a uniform prior (16 km square, 6 km reach)."""
+    starts = [{"id": "v0", "start_m": [8000.0, 3000.0, 0.0], "heading_deg": 90.0},
+              {"id": "v1", "start_m": [8600.0, 3000.0, 0.0], "heading_deg": 90.0}]
+    return _world(starts, size=16000.0, prior=0.7, t_phys=6000.0, sharing=sharing)
 
 
 @pytest.mark.parametrize("footprint", [0.0, 0.5])
 def test_the_first_heading_points_at_a_lone_hot_spot(footprint):
     # 40 km square, symmetric about the diagonal x = y; vessel on the diagonal heading 45,
     # hot spot on it further out: by symmetry the gradient points exactly along it
-    hot = {"x_m": 26500.0, "y_m": 26500.0, "radius_m": 1500.0, "p": 0.95}
-    w = _world([{"id": "v0", "start_m": [16500.0, 16500.0, 0.0], "heading_deg": 45.0}], hot=hot)
+    w = _world([{"id": "v0", "start_m": [16500.0, 16500.0, 0.0], "heading_deg": 45.0}], hot=HOT)
     hp = HedacPlanner(footprint_factor=footprint)
     hp.reset(w)
     states = w.step(hp.moves(w))
     assert hp.last["v0"]["heading_deg"] == pytest.approx(45.0, abs=1e-6)
     assert states["v0"].heading_deg == pytest.approx(45.0, abs=1e-6)
     # off the diagonal: the hot spot's bearing, to within the pull of the mirror images
-    w = _world([{"id": "v0", "start_m": [12500.0, 22500.0, 0.0], "heading_deg": 0.0}], hot=hot)
+    w = _world([{"id": "v0", "start_m": [12500.0, 22500.0, 0.0], "heading_deg": 0.0}], hot=HOT)
     hp.reset(w)
     hp.moves(w)
     bearing = math.degrees(math.atan2(26500.0 - 22500.0, 26500.0 - 12500.0))  # 15.9 deg
@@ -104,9 +116,7 @@ def test_the_first_heading_points_at_a_lone_hot_spot(footprint):
 def test_two_vessels_leaving_together_are_pushed_apart():
     # a uniform prior: the field is flat, so v0 (first in id order) holds its heading;
     # v1 sees the source lowered where v0's next ping will clear it and turns away from v0
-    starts = [{"id": "v0", "start_m": [8000.0, 3000.0, 0.0], "heading_deg": 90.0},
-              {"id": "v1", "start_m": [8600.0, 3000.0, 0.0], "heading_deg": 90.0}]
-    w = _world(starts, size=16000.0, prior=0.7, t_phys=6000.0)
+    w = _leaving_together()
     hp = HedacPlanner()
     hp.reset(w)
     hp.moves(w)
@@ -143,16 +153,8 @@ def _bayes(p, pd, pfa):
     return p * (1 - pd) / (p * (1 - pd) + (1 - pfa) * (1 - p))
 
 
-def _rect_world(vessels, size=(12000.0, 8000.0), **kw):
-    sc = Scenario.model_validate({
-        "name": "hedac-rect", "grid": {"size_m": [size[0], size[1], 195.0], "prior": 0.3},
-        "sensing": {"t_physical_m": 3000.0, "t_virtual_m": 16000.0},
-        "speculation": {"enabled": False}, "run": {"iterations": 10}, "vessels": vessels})
-    return World(sc, **kw)
-
-
 def test_the_source_is_the_column_mean_squared_and_normalised_to_mean_one():
-    w = _rect_world([{"id": "v0", "start_m": [1000.0, 1000.0, 0.0]}])
+    w = _world([{"id": "v0", "start_m": [1000.0, 1000.0, 0.0]}], size=(12000.0, 8000.0), prior=0.3)
     g = w.grid
     nx, ny, nz = g.shape
     col = np.arange(nx * ny, dtype=float).reshape(nx, ny) / (nx * ny)  # 0 .. < 1
@@ -166,7 +168,7 @@ def test_the_source_is_the_column_mean_squared_and_normalised_to_mean_one():
 
 
 def test_the_footprint_smoothing_and_the_length_by_hand():
-    w = _rect_world([{"id": "v0", "start_m": [1000.0, 1000.0, 0.0]}])
+    w = _world([{"id": "v0", "start_m": [1000.0, 1000.0, 0.0]}], size=(12000.0, 8000.0), prior=0.3)
     g = w.grid
     hp = HedacPlanner()
     hp.reset(w)
@@ -195,9 +197,7 @@ def test_the_footprint_smoothing_and_the_length_by_hand():
 
 
 def test_the_predicted_ping_of_the_vessel_before_is_the_bayes_update():
-    starts = [{"id": "v0", "start_m": [8000.0, 3000.0, 0.0], "heading_deg": 90.0},
-              {"id": "v1", "start_m": [8600.0, 3000.0, 0.0], "heading_deg": 90.0}]
-    w = _world(starts, size=16000.0, prior=0.7, t_phys=6000.0)
+    w = _leaving_together()
     hp = HedacPlanner()
     hp.reset(w)
     moves = hp.moves(w)
@@ -212,8 +212,7 @@ def test_the_predicted_ping_of_the_vessel_before_is_the_bayes_update():
     assert hp.last["v1"]["gradient"] == pytest.approx(want, rel=1e-9)
     # without a shared map a vessel cannot know where the other will ping: each steers by
     # its own view, and v1 holds its heading on the flat field as v0 does
-    w = _world(starts, size=16000.0, prior=0.7, t_phys=6000.0)
-    w_none = World(w.scenario, w.table, sharing="none")
+    w_none = _leaving_together(sharing="none")
     hp.reset(w_none)
     hp.moves(w_none)
     assert hp.last["v0"]["heading_deg"] == pytest.approx(90.0, abs=1e-6)
@@ -221,8 +220,7 @@ def test_the_predicted_ping_of_the_vessel_before_is_the_bayes_update():
 
 
 def test_own_ping_steers_by_the_map_its_next_ping_leaves():
-    hot = {"x_m": 26500.0, "y_m": 26500.0, "radius_m": 1500.0, "p": 0.95}
-    w = _world([{"id": "v0", "start_m": [12500.0, 22500.0, 0.0], "heading_deg": 0.0}], hot=hot)
+    w = _world([{"id": "v0", "start_m": [12500.0, 22500.0, 0.0], "heading_deg": 0.0}], hot=HOT)
     hp = HedacPlanner(own_ping=True)
     hp.reset(w)
     hp.moves(w)
@@ -246,9 +244,8 @@ def test_the_request_is_corrected_for_the_inertia():
     # (inertia 0.6: the reachable headings span more than 16 deg), so with the correction the
     # filtered heading is the gradient's; without it the vessel turns by only
     # atan(0.4 sin h / (0.4 cos h + 0.6)), about 6.4 deg
-    hot = {"x_m": 26500.0, "y_m": 26500.0, "radius_m": 1500.0, "p": 0.95}
     vessels = [{"id": "v0", "start_m": [12500.0, 22500.0, 0.0], "heading_deg": 0.0}]
-    w = _world(vessels, hot=hot)
+    w = _world(vessels, hot=HOT)
     assert w.inertia == pytest.approx(0.6)
     hp = HedacPlanner()
     hp.reset(w)
@@ -256,7 +253,7 @@ def test_the_request_is_corrected_for_the_inertia():
     h = hp.last["v0"]["heading_deg"]
     assert 10.0 < h < 20.0
     assert st.heading_deg == pytest.approx(h, abs=1e-6)
-    w = _world(vessels, hot=hot)
+    w = _world(vessels, hot=HOT)
     raw = HedacPlanner(compensate_inertia=False)
     raw.reset(w)
     st = w.step(raw.moves(w))["v0"]

@@ -238,7 +238,7 @@ def test_the_route_starts_at_the_lane_and_end_nearest_the_start():
 
     lanes = [((c, 500.0), (c, 20500.0)) for c in (1000.0, 3000.0, 5000.0)]
 
-    def route(x, y):
+    def route(x, y, lanes=lanes):
         return [tuple(float(v) for v in w) for w in _route(lanes, (x, y))]
 
     up_down = [(1000.0, 500.0), (1000.0, 20500.0), (3000.0, 20500.0), (3000.0, 500.0), (5000.0, 500.0),
@@ -254,8 +254,8 @@ def test_the_route_starts_at_the_lane_and_end_nearest_the_start():
     # each lane's distance is to its nearer end, whichever that is: two lanes 2 km apart,
     # from (1.5, 0.4) km the first lane's south end is 0.51 km off and the last's 1.50 km
     two = [((c, 500.0), (c, 20500.0)) for c in (1000.0, 3000.0)]
-    assert [tuple(map(float, w)) for w in _route(two, (1500.0, 400.0))][0] == (1000.0, 500.0)
-    assert [tuple(map(float, w)) for w in _route(two, (2500.0, 400.0))][0] == (3000.0, 500.0)
+    assert route(1500.0, 400.0, two)[0] == (1000.0, 500.0)
+    assert route(2500.0, 400.0, two)[0] == (3000.0, 500.0)
 
 
 def _lm_world(size, starts):

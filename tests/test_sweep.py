@@ -96,14 +96,20 @@ def test_bound_uniform_prior():
     assert bound_t90(w, W, vessels=3)["t90"] == math.ceil(231e6 / (3 * W * w.step_m))
 
 
+def _one_hot_cell_world() -> World:
+    """10 x 10 cells of prior 0.001 and a hot spot of 0.99 (radius 100 m) at the centre of
+    cell (4, 4); the vessel at the area's centre."""
+    sc = _scenario(3000.0, size_m=(10000.0, 10000.0, 195.0), prior=0.001,
+                   hotspots=[{"x_m": 4500.0, "y_m": 4500.0, "radius_m": 100.0, "p": 0.99}])
+    sc.vessels[0].start_m = (5000.0, 5000.0, 0.0)
+    return World(sc, table=_flat_table(200.0, 10000.0))
+
+
 def test_bound_hot_spot_prior_needs_only_the_hot_cell():
     # 10 x 10 cells with prior 0.001 and one hot spot of 0.99 (radius 100 m) at the centre
     # of cell (4, 4): total mass ~ 0.99 + 99 * 0.001 = 1.089, 90% of it = 0.98 < 0.99, so
     # clearing that one cell would do: A90 = 1 km^2.
-    sc = _scenario(3000.0, size_m=(10000.0, 10000.0, 195.0), prior=0.001,
-                   hotspots=[{"x_m": 4500.0, "y_m": 4500.0, "radius_m": 100.0, "p": 0.99}])
-    sc.vessels[0].start_m = (5000.0, 5000.0, 0.0)
-    w = World(sc, table=_flat_table(200.0, 10000.0))
+    w = _one_hot_cell_world()
     assert prior_area_90(w) == pytest.approx(1e6)
     assert bound_t90(w, 6000.0)["t90"] == 1
 
@@ -191,10 +197,8 @@ def test_the_bound_with_end_caps_by_hand():
     b3 = bound_t90(w, 6000.0, vessels=3)
     assert (b3["t90"], b3["t90_end_caps"]) == (25, 13)
     # end caps larger than A90: no iteration needed by that bound, not a negative one
-    # (the one-hot-cell world below: A90 = 1 km^2 against a 28.27 km^2 cap)
-    hot = World(_scenario(3000.0, size_m=(10000.0, 10000.0, 195.0), prior=0.001,
-                          hotspots=[{"x_m": 4500.0, "y_m": 4500.0, "radius_m": 100.0, "p": 0.99}]),
-                table=_flat_table(200.0, 10000.0))
+    # (the one-hot-cell world: A90 = 1 km^2 against a 28.27 km^2 cap)
+    hot = _one_hot_cell_world()
     assert prior_area_90(hot) == pytest.approx(1e6)
     assert bound_t90(hot, 6000.0)["t90_end_caps"] == 0
     # a sonar that sweeps nothing has no bound
